@@ -1,0 +1,154 @@
+"""The backend interface: one set of methods, several implementations.
+
+Every backend computes exactly the functions of SPEC.md.  Primitive entry
+points (``transition``, ``sheet_field``, ``stack_field``, ``psps_support``,
+CSG) exist so the shared fixtures can test each stage; ``evaluate_points``
+and ``evaluate_grid`` are what the pipeline uses.
+
+Grid evaluation is chunked here, once for all backends: the grid is cut into
+x-slabs (contiguous in C order) no larger than the memory budget, each slab
+is evaluated by the backend's ``_grid_block`` and written into the output
+(an in-memory array or a memory-mapped ``.npy``).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import NeusogaError
+from ..grid import GridSpec, check_output_fits, default_max_memory
+from ..model import Model, Sheet, Stack
+from ..progress import NullProgress, Progress
+from ..reference.consensus import check_consensus
+
+PART_NAMES = ("side", "front", "top", "x", "y", "z", "field")
+
+
+class Backend(abc.ABC):
+    """Evaluate NeuSOGA fields; subclasses implement the abstract methods."""
+
+    name: ClassVar[str] = "?"
+    #: bytes of working memory per voxel of a slab, beyond the output itself
+    working_bytes_per_voxel: ClassVar[int] = 64
+
+    def __init__(self, device: str | None = None):
+        self.device = device or "cpu"
+        self._prepared: dict[int, tuple[Model, object]] = {}
+
+    @property
+    def label(self) -> str:
+        return f"{self.name}:{self.device}"
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.label}>"
+
+    # -- primitives (fixtures test these) ----------------------------------
+    @abc.abstractmethod
+    def transition(self, s, n: int) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def s_abs(self, d, a: float) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def soft_min(self, A, B, a: float) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def soft_max(self, A, B, a: float) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def soft_median(self, A, B, C, a: float) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def sheet_field(self, sheet: Sheet, uv, *, delta: float, n: int) -> np.ndarray:
+        """(p,) field of one sheet at (p, 2) plane points."""
+
+    @abc.abstractmethod
+    def stack_field(self, stack: Stack, points, *, delta: float, n: int, tau: float) -> np.ndarray:
+        """(p,) PSPS field of one stack at (p, 3) normalized points."""
+
+    @abc.abstractmethod
+    def psps_support(self, stack: Stack, w, *, n: int, tau: float) -> np.ndarray:
+        """(p, 2) int32: indices (0..K+1) of the non-zero B_i, ascending, -1 padded."""
+
+    # -- model level --------------------------------------------------------
+    def prepare(self, model: Model):
+        """Backend data for a model, built once and cached by identity."""
+        key = id(model)
+        hit = self._prepared.get(key)
+        if hit is not None and hit[0] is model:
+            return hit[1]
+        data = self._prepare(model)
+        self._prepared = {key: (model, data)}  # keep one model: bounded memory
+        return data
+
+    def _prepare(self, model: Model):
+        return model
+
+    @abc.abstractmethod
+    def _points(self, prepared, model: Model, q: np.ndarray, mode: str, parts: bool):
+        """Field (or dict of parts) at (p, 3) normalized points."""
+
+    @abc.abstractmethod
+    def _grid_block(self, prepared, model: Model, grid: GridSpec, mode: str, parts: bool):
+        """Field (or dict of parts) on one grid block, each an array of grid.shape."""
+
+    def evaluate_points(self, model: Model, q, *, consensus: str | None = None, parts: bool = False):
+        """Field at (p, 3) *normalized* points; ``parts=True`` returns a dict of PART_NAMES."""
+        mode = check_consensus(consensus or model.params.consensus)
+        q = np.asarray(q, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(q)):
+            raise NeusogaError("evaluation points contain NaN or infinity")
+        return self._points(self.prepare(model), model, q, mode, parts)
+
+    def evaluate_grid(
+        self,
+        model: Model,
+        grid: GridSpec,
+        *,
+        consensus: str | None = None,
+        parts: bool = False,
+        out: np.ndarray | None = None,
+        max_memory: int | None = None,
+        progress: Progress | None = None,
+    ):
+        """Field on a grid as float32 [x, y, z], evaluated in x-slabs within ``max_memory``.
+
+        Parameters
+        ----------
+        out : (shape) float32 array, optional
+            Preallocated or memory-mapped output; written slab by slab.
+        parts : bool
+            Also return the intermediate volumes (a dict keyed by PART_NAMES).
+        """
+        mode = check_consensus(consensus or model.params.consensus)
+        budget = int(max_memory or default_max_memory())
+        prepared = self.prepare(model)
+        nx, ny, nz = grid.shape
+        plane = ny * nz
+        per_row = plane * self.working_bytes_per_voxel * (len(PART_NAMES) if parts else 1)
+        rows = int(max(1, min(nx, budget // max(per_row, 1))))
+        if out is None:
+            check_output_fits(grid, bytes_per_voxel=4 * (len(PART_NAMES) if parts else 1))
+            out = np.empty(grid.shape, dtype=np.float32)
+        elif out.shape != grid.shape or out.dtype != np.float32:
+            raise NeusogaError(f"output array must be float32 of shape {grid.shape}")
+        extra = {k: np.empty(grid.shape, np.float32) for k in PART_NAMES[:-1]} if parts else None
+        progress = progress or NullProgress()
+        progress.total = max(progress.total, nx) if progress.enabled else nx
+        for i0 in range(0, nx, rows):
+            i1 = min(nx, i0 + rows)
+            blk = self._grid_block(prepared, model, grid.slab(i0, i1), mode, parts)
+            if parts:
+                out[i0:i1] = blk["field"]
+                for k in extra:
+                    extra[k][i0:i1] = blk[k]
+            else:
+                out[i0:i1] = blk
+            progress.update(i1 - i0)
+        if parts:
+            extra["field"] = out
+            return extra
+        return out

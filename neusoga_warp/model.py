@@ -1,0 +1,331 @@
+"""The symbolic model: rings, sheets, stacks, parameters, and its JSON file.
+
+Everything here is plain data.  A model lives in *normalized* coordinates
+``q = (p - center) / scale`` inside the domain ``[-1, 1]^3`` (SPEC 6.1);
+``to_world`` / ``to_normalized`` map between the two.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .errors import NeusogaError
+from .reference.consensus import check_consensus
+from .reference.psps import PLANE_AXES, check_tau
+from .reference.sheet import sheet_edges
+from .reference.transition import check_order
+
+FORMAT_NAME = "neusoga-model"
+FORMAT_VERSION = 1
+VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
+AXIS_NAMES = ("x", "y", "z")
+
+__all__ = [
+    "AXIS_NAMES",
+    "FORMAT_VERSION",
+    "PLANE_AXES",
+    "VIEW_NAMES",
+    "Model",
+    "Params",
+    "Sheet",
+    "Stack",
+    "load_model",
+    "save_model",
+]
+
+
+@dataclass
+class Params:
+    """Every SPEC parameter with its default (SPEC symbols in brackets)."""
+
+    n: int = 2  # smoothness order of H [n]
+    delta_px: float = 1.0  # contour smoothing width in pixels [delta = delta_px * 2 / R]
+    eps: float = 0.2  # CSG blending radius [eps]
+    tau: float = 1.0  # PSPS transition fraction [tau]
+    gamma: float = 0.75  # slab overlap [gamma]
+    raster: int = 256  # raster resolution [R]
+    slices: int = 64  # slices per 2 units of domain [K]
+    consensus: str = "vote"  # hull | intersection | vote
+    simplify_px: float = 0.5  # polygon simplification tolerance, pixels
+    radius: int | None = None  # closing radius in pixels; None = adaptive
+    radius_cap: int = 12  # largest adaptive closing radius, pixels
+    min_points_px: int = 1  # points a pixel needs to count as occupied
+
+    @property
+    def pixel(self) -> float:
+        return 2.0 / self.raster
+
+    @property
+    def delta(self) -> float:
+        return self.delta_px * self.pixel
+
+    def validate(self) -> Params:
+        """Raise NeusogaError with one sentence for any impossible value."""
+        try:
+            check_order(self.n)
+            check_tau(self.tau)
+            check_consensus(self.consensus)
+        except ValueError as exc:
+            raise NeusogaError(str(exc)) from None
+        checks = [
+            (_finite_pos(self.delta_px), f"delta_px must be a finite number > 0, got {self.delta_px}"),
+            (_finite_pos(self.eps), f"eps must be a finite number > 0, got {self.eps}"),
+            (
+                _finite(self.gamma) and 0.5 <= self.gamma <= 4.0,
+                f"gamma (slab overlap) must be in [0.5, 4], got {self.gamma}",
+            ),
+            (
+                isinstance(self.raster, (int, np.integer)) and 16 <= self.raster <= 8192,
+                f"raster resolution must be an integer in 16..8192, got {self.raster}",
+            ),
+            (
+                isinstance(self.slices, (int, np.integer)) and 1 <= self.slices <= 4096,
+                f"slices must be an integer in 1..4096, got {self.slices}",
+            ),
+            (
+                _finite(self.simplify_px) and self.simplify_px >= 0,
+                f"simplify_px must be >= 0, got {self.simplify_px}",
+            ),
+            (
+                self.radius is None
+                or (isinstance(self.radius, (int, np.integer)) and 0 <= self.radius <= 256),
+                f"radius must be an integer in 0..256 or None (adaptive), got {self.radius}",
+            ),
+            (
+                isinstance(self.radius_cap, (int, np.integer)) and 0 <= self.radius_cap <= 256,
+                f"radius_cap must be an integer in 0..256, got {self.radius_cap}",
+            ),
+            (
+                isinstance(self.min_points_px, (int, np.integer)) and self.min_points_px >= 1,
+                f"min_points_px must be an integer >= 1, got {self.min_points_px}",
+            ),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise NeusogaError(msg)
+        return self
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and math.isfinite(x)
+
+
+def _finite_pos(x) -> bool:
+    return _finite(x) and x > 0
+
+
+@dataclass
+class Sheet:
+    """Closed oriented rings in one plane: outer CCW, holes CW (SPEC 2).
+
+    rings : list of (m, 2) float64, closed implicitly.
+    """
+
+    rings: list[np.ndarray] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.rings = [np.asarray(r, dtype=np.float64).reshape(-1, 2) for r in self.rings]
+
+    def edges(self) -> np.ndarray:
+        """(E, 4) non-vertical directed edges."""
+        return sheet_edges(self.rings)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(sum(len(r) for r in self.rings))
+
+    @property
+    def empty(self) -> bool:
+        return len(self.rings) == 0
+
+
+@dataclass
+class Stack:
+    """K slice sheets along one axis at uniform positions (SPEC 4)."""
+
+    axis: int
+    positions: np.ndarray
+    spacing: float
+    sheets: list[Sheet]
+
+    def __post_init__(self):
+        self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1)
+        self.spacing = float(self.spacing)
+        if self.axis not in (0, 1, 2):
+            raise NeusogaError(f"stack axis must be 0, 1 or 2, got {self.axis}")
+        if len(self.positions) != len(self.sheets) or len(self.positions) == 0:
+            raise NeusogaError(
+                f"stack along {AXIS_NAMES[self.axis]} has {len(self.positions)} positions "
+                f"but {len(self.sheets)} sheets"
+            )
+        if not _finite_pos(self.spacing):
+            raise NeusogaError(f"stack spacing must be > 0, got {self.spacing}")
+        if len(self.positions) > 1:
+            d = np.diff(self.positions)
+            if not np.allclose(d, self.spacing, rtol=1e-9, atol=1e-12):
+                raise NeusogaError("stack positions must be uniformly spaced by `spacing`")
+
+    @property
+    def plane_axes(self) -> tuple[int, int]:
+        return PLANE_AXES[self.axis]
+
+    @property
+    def first_knot(self) -> float:
+        return float(self.positions[0] - self.spacing / 2.0)
+
+
+@dataclass
+class Model:
+    """The whole symbolic model.
+
+    center : (3,) float, scale : float
+        World point p = center + scale * q for a normalized point q.
+    views : 3 Sheets, the views along x, y, z (side, front, top)
+    stacks : 3 Stacks, along x, y, z
+    """
+
+    center: np.ndarray
+    scale: float
+    params: Params
+    views: list[Sheet]
+    stacks: list[Stack]
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.center = np.asarray(self.center, dtype=np.float64).reshape(3)
+        self.scale = float(self.scale)
+        if len(self.views) != 3 or len(self.stacks) != 3:
+            raise NeusogaError("a model needs exactly 3 views and 3 stacks")
+        for a, st in enumerate(self.stacks):
+            if st.axis != a:
+                raise NeusogaError(f"stack {a} is along axis {st.axis}; expected {a}")
+        if not (np.all(np.isfinite(self.center)) and _finite_pos(self.scale)):
+            raise NeusogaError("model transform must be finite with scale > 0")
+
+    def to_normalized(self, points) -> np.ndarray:
+        return (np.asarray(points, dtype=np.float64) - self.center) / self.scale
+
+    def to_world(self, q) -> np.ndarray:
+        return self.center + self.scale * np.asarray(q, dtype=np.float64)
+
+    def all_sheets(self):
+        """Yield (kind, axis, index, sheet): kind is 'view' or 'slice'."""
+        for a, s in enumerate(self.views):
+            yield "view", a, 0, s
+        for st in self.stacks:
+            for i, s in enumerate(st.sheets):
+                yield "slice", st.axis, i, s
+
+    # -- JSON ---------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "transform": {"center": self.center.tolist(), "scale": self.scale},
+            "params": asdict(self.params),
+            "views": [
+                {"axis": a, "name": VIEW_NAMES[a], "rings": _rings_out(s)}
+                for a, s in enumerate(self.views)
+            ],
+            "stacks": [
+                {
+                    "axis": st.axis,
+                    "name": AXIS_NAMES[st.axis],
+                    "positions": st.positions.tolist(),
+                    "spacing": st.spacing,
+                    "sheets": [{"rings": _rings_out(s)} for s in st.sheets],
+                }
+                for st in self.stacks
+            ],
+            "metadata": self.metadata,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "model") -> Model:
+        if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
+            raise NeusogaError(f"{source}: not a neusoga model file (missing format tag)")
+        ver = d.get("version")
+        if not isinstance(ver, int):
+            raise NeusogaError(f"{source}: model file has no integer version")
+        if ver > FORMAT_VERSION:
+            raise NeusogaError(
+                f"{source}: model format version {ver} is newer than this neusoga-warp "
+                f"supports ({FORMAT_VERSION}); upgrade the package"
+            )
+        try:
+            known = {f.name for f in fields(Params)}
+            pd = d["params"]
+            unknown = set(pd) - known
+            if unknown:
+                raise NeusogaError(f"{source}: unknown parameters {sorted(unknown)}")
+            params = Params(**pd).validate()
+            views = [Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])]
+            stacks = [
+                Stack(
+                    axis=int(s["axis"]),
+                    positions=np.asarray(s["positions"], dtype=np.float64),
+                    spacing=float(s["spacing"]),
+                    sheets=[Sheet(_rings_in(sh["rings"])) for sh in s["sheets"]],
+                )
+                for s in sorted(d["stacks"], key=lambda s: s["axis"])
+            ]
+            tr = d["transform"]
+            model = cls(
+                center=np.asarray(tr["center"], dtype=np.float64),
+                scale=float(tr["scale"]),
+                params=params,
+                views=views,
+                stacks=stacks,
+                metadata=dict(d.get("metadata", {})),
+            )
+        except NeusogaError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise NeusogaError(f"{source}: malformed model file ({type(exc).__name__}: {exc})") from None
+        for kind, axis, i, sheet in model.all_sheets():
+            for r in sheet.rings:
+                if not np.all(np.isfinite(r)):
+                    raise NeusogaError(f"{source}: non-finite vertex in {kind} {axis}/{i}")
+        return model
+
+
+def _rings_out(sheet: Sheet) -> list:
+    return [r.tolist() for r in sheet.rings]
+
+
+def _rings_in(rings) -> list[np.ndarray]:
+    out = []
+    for r in rings:
+        a = np.asarray(r, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2 or len(a) < 3:
+            raise ValueError("a ring must be a list of at least 3 [u, v] vertices")
+        out.append(a)
+    return out
+
+
+def save_model(model: Model, path) -> Path:
+    """Write the model as JSON atomically (temporary file, then rename)."""
+    from .io import atomic_write_text
+
+    text = json.dumps(model.to_dict(), separators=(",", ":"))
+    return atomic_write_text(path, text)
+
+
+def load_model(path) -> Model:
+    """Read a model JSON written by `save_model` (any version <= FORMAT_VERSION)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise NeusogaError(f"cannot read model file {path}: {exc.strerror or exc}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise NeusogaError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return Model.from_dict(d, source=os.fspath(path))
