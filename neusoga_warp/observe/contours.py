@@ -1,0 +1,63 @@
+"""SPEC 6.5: trace a solid mask as oriented control polygons (rings)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .raster import pixel_centers
+
+
+def signed_area(ring: np.ndarray) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def mask_to_rings(mask: np.ndarray, *, simplify_px: float = 0.5) -> list[np.ndarray]:
+    """Oriented rings (outer CCW, holes CW, islands CCW) in plane coordinates.
+
+    ``find_contours`` on the mask padded by one pixel at level 0.5, mapped to
+    pixel-centre coordinates ``-1 + (i + 0.5) * 2 / R``, simplified with
+    ``approximate_polygon`` (tolerance in pixels), rings with fewer than 3
+    vertices dropped.  scikit-image traces foreground clockwise in (row, col)
+    = (u, v), so each ring is reversed.
+
+    Parameters
+    ----------
+    mask : (R, R) bool, ``mask[iu, iv]``
+
+    Returns
+    -------
+    list of (m, 2) float64
+    """
+    from skimage.measure import approximate_polygon, find_contours
+
+    mask = np.asarray(mask, dtype=bool)
+    R = mask.shape[0]
+    if mask.shape != (R, R):
+        raise ValueError(f"mask must be square, got {mask.shape}")
+    if not mask.any():
+        return []
+    p = 2.0 / R
+    rings = []
+    for c in find_contours(np.pad(mask, 1).astype(np.float64), 0.5):
+        if simplify_px > 0:
+            c = approximate_polygon(c, tolerance=simplify_px)
+        if len(c) > 1 and np.array_equal(c[0], c[-1]):
+            c = c[:-1]
+        if len(c) < 3:
+            continue
+        ring = -1.0 + (c[::-1] - 1.0 + 0.5) * p  # padded index -> pixel index -> coordinate
+        if abs(signed_area(ring)) < 1e-15:
+            continue
+        rings.append(np.ascontiguousarray(ring))
+    return rings
+
+
+def rings_to_sheet_mask(rings, R: int, *, delta: float, n: int = 2) -> np.ndarray:
+    """(R, R) bool: F > 0.5 at the pixel centres (the round-trip test of SPEC 6.5)."""
+    from ..reference.sheet import sheet_field
+
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    F = sheet_field(rings, np.stack([uu.ravel(), vv.ravel()], axis=1), delta=delta, n=n)
+    return (F > 0.5).reshape(R, R)

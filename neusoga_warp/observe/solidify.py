@@ -1,0 +1,154 @@
+"""SPEC 6.4: recover the solid area of a raster mask with an adaptive closing radius.
+
+``solid = erode(fill_holes(dilate(M, D_r)), D_r)`` on the mask padded by
+``r + 1``, ``D_r`` the disk of radius ``r`` pixels.  A plain closing reopens
+dotted rings; filling between the dilation and the erosion keeps them closed.
+
+Dilation and erosion by a disk are thresholds of Euclidean distance
+transforms (``dilate(M, D_r) = {x : dist(x, M) <= r}``, ``erode(X, D_r) =
+{x : dist(x, not X) > r}``), which is exact for the disk ``x^2 + y^2 <= r^2``
+that scikit-image's ``disk(r)`` uses, and lets every candidate radius reuse one
+transform of the mask.
+
+The adaptive radius (decision, see README design notes):
+
+* ``r0`` from the projected point spacing: the 90th percentile of the
+  nearest-neighbour distance between occupied pixels, halved, rounded up
+  (a gap of ``g`` pixels closes under a dilation of radius ``g / 2``);
+* grow ``r`` one pixel at a time, up to ``radius_cap``, and keep the last
+  radius at which growing still *changed the topology*: the dilated dots
+  merged into fewer connected components, or filling jumped (a loop closed,
+  so ``fill_holes`` added its inside: more than ``fill_gain`` of the area
+  beyond what the dilation itself grew).  Stop after ``patience`` steps in
+  a row without such a change.  A solid region (already one piece, nothing
+  to fill) keeps ``r0``, so its concavities are not rounded off; a dotted
+  ring keeps growing until its last gap closes.
+* components of the result smaller than ``min_area_px`` pixels are dropped
+  (a stray point must not become a ring of its own).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass
+class SolidifyResult:
+    mask: np.ndarray  # (R, R) bool, the recovered solid area
+    radius: int  # the closing radius used, pixels
+    tried: list[tuple]  # (r, components, dilated area, filled area) per radius tried
+
+
+def point_spacing_px(mask: np.ndarray) -> float:
+    """90th percentile nearest-neighbour distance between occupied pixels (pixels)."""
+    from scipy.spatial import cKDTree
+
+    ij = np.argwhere(mask)
+    if len(ij) < 2:
+        return 1.0
+    if len(ij) > 20000:  # dense image: a deterministic subsample is enough
+        ij_q = ij[:: len(ij) // 20000 + 1]
+    else:
+        ij_q = ij
+    d, _ = cKDTree(ij).query(ij_q, k=2)
+    return float(np.percentile(d[:, 1], 90))
+
+
+def _perimeter(mask: np.ndarray) -> int:
+    """4-connected boundary pixel count (cheap perimeter estimate)."""
+    inner = ndimage.binary_erosion(mask, structure=ndimage.generate_binary_structure(2, 1))
+    return int(mask.sum() - inner.sum())
+
+
+def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None):
+    """erode(fill_holes(dilate(M, r)), r) on ``mask`` already padded by >= r + 1.
+
+    Returns (solid, fill_gain_pixels).
+    """
+    if r == 0:
+        filled = ndimage.binary_fill_holes(mask)
+        return filled, int(filled.sum() - mask.sum())
+    if dist_out is None:
+        dist_out = ndimage.distance_transform_edt(~mask)
+    dil = dist_out <= r
+    filled = ndimage.binary_fill_holes(dil)
+    gain = int(filled.sum() - dil.sum())
+    solid = ndimage.distance_transform_edt(filled) > r
+    return solid, gain
+
+
+def _stats(big: np.ndarray, r: int, dist_out: np.ndarray) -> tuple[int, int, int]:
+    """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
+    dil = dist_out <= r
+    _, ncomp = ndimage.label(dil)
+    filled_area = int(ndimage.binary_fill_holes(dil).sum())
+    return int(ncomp), int(dil.sum()), filled_area
+
+
+def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
+    """Remove 8-connected components smaller than ``min_area`` pixels."""
+    if min_area <= 1 or not mask.any():
+        return mask
+    lab, nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    sizes = np.bincount(lab.ravel())
+    keep = sizes >= min_area
+    keep[0] = False
+    return keep[lab]
+
+
+def solidify(
+    mask: np.ndarray,
+    *,
+    radius: int | None = None,
+    radius_cap: int = 12,
+    fill_gain: float = 0.02,
+    patience: int = 3,
+    min_area_px: int = 3,
+) -> SolidifyResult:
+    """Solid area of a dotted raster mask (see module docstring).
+
+    Parameters
+    ----------
+    mask : (R, R) bool
+    radius : int, optional
+        Fixed closing radius in pixels (overrides the adaptive choice).
+    radius_cap : int
+        Largest adaptive radius.
+    fill_gain, patience : float, int
+        Adaptive growth rule (module docstring).
+    min_area_px : int
+        Smallest component kept in the result.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    R0, R1 = mask.shape
+    if not mask.any():
+        return SolidifyResult(mask.copy(), 0, [])
+    cap = radius if radius is not None else radius_cap
+    pad = cap + 1
+    big = np.pad(mask, pad)
+    dist_out = ndimage.distance_transform_edt(~big) if cap > 0 else None
+    tried = []
+    if radius is not None:
+        best = radius
+    else:
+        r = int(min(cap, max(1, np.ceil(point_spacing_px(mask) / 2.0))))
+        best = r
+        cur = _stats(big, r, dist_out)
+        tried.append((r, *cur))
+        stable = 0
+        while r < cap and stable < patience:
+            nxt = _stats(big, r + 1, dist_out)
+            tried.append((r + 1, *nxt))
+            merged = nxt[0] < cur[0]
+            jump = (nxt[2] - cur[2]) - (nxt[1] - cur[1]) > fill_gain * nxt[2]
+            if merged or jump:
+                best, stable = r + 1, 0
+            else:
+                stable += 1
+            cur, r = nxt, r + 1
+    solid, _ = close_fill(big, best, dist_out)
+    solid = drop_small(solid[pad:pad + R0, pad:pad + R1], min_area_px)
+    return SolidifyResult(solid, best, tried)

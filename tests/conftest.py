@@ -1,0 +1,82 @@
+"""Shared fixtures: one test body runs on every backend present.
+
+Backends: ``numpy``, ``warp-cpu``, ``warp-cuda``, ``opencl``.  An absent one
+is skipped, unless it is named in ``NEUSOGA_REQUIRE_BACKENDS`` (comma
+separated, e.g. ``numpy,warp-cpu,opencl``; ``warp`` means ``warp-cpu``), in
+which case its absence fails the run: CI sets it so "absent" cannot pass
+silently.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from neusoga_warp.backends import get_backend
+from neusoga_warp.errors import BackendUnavailable
+
+FIXTURES = Path(__file__).parent / "fixtures"
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+BACKEND_IDS = ("numpy", "warp-cpu", "warp-cuda", "opencl")
+_SPECS = {
+    "numpy": ("numpy", "cpu"),
+    "warp-cpu": ("warp", "cpu"),
+    "warp-cuda": ("warp", "cuda:0"),
+    "opencl": ("opencl", None),
+}
+
+
+def required_backends() -> set[str]:
+    raw = os.environ.get("NEUSOGA_REQUIRE_BACKENDS", "")
+    names = {t.strip() for t in raw.split(",") if t.strip()}
+    return {"warp-cpu" if t == "warp" else t for t in names}
+
+
+def make_backend(backend_id: str):
+    name, device = _SPECS[backend_id]
+    try:
+        return get_backend(name, device)
+    except BackendUnavailable as exc:
+        if backend_id in required_backends():
+            pytest.fail(f"backend {backend_id} is required (NEUSOGA_REQUIRE_BACKENDS) but: {exc}")
+        pytest.skip(f"{backend_id} not available: {exc}")
+
+
+@pytest.fixture(params=BACKEND_IDS, scope="session")
+def backend(request):
+    """Every backend present (skips the absent ones)."""
+    return make_backend(request.param)
+
+
+@pytest.fixture(params=[b for b in BACKEND_IDS if b != "numpy"], scope="session")
+def kernel_backend(request):
+    """Every kernel backend present (not the reference)."""
+    return make_backend(request.param)
+
+
+@cache
+def load_json_fixture(name: str):
+    return json.loads((FIXTURES / name).read_text())
+
+
+@cache
+def load_npz_fixture(name: str) -> dict:
+    with np.load(FIXTURES / name) as d:
+        return {k: d[k] for k in d.files}
+
+
+def model_fixture_names() -> list[str]:
+    return sorted(p.stem.removeprefix("model_") for p in FIXTURES.glob("model_*.json"))
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    d = SHARED / "data"
+    if not d.is_dir():
+        pytest.skip(f"shared data folder not found at {d}")
+    return d

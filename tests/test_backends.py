@@ -1,0 +1,120 @@
+"""Every backend against the NumPy reference fixtures (SPEC section 9).
+
+Tolerances: SPEC 9 asks float32 backends to match the float64 reference to
+atol = 1e-4 on fields, and exactly on the non-zero PSPS indices.  The NumPy
+backend itself must reproduce its fixtures bit for bit (atol 0), which also
+guards the fixtures against silent drift of the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import load_json_fixture, load_npz_fixture, model_fixture_names
+
+from neusoga_warp.grid import GridSpec
+from neusoga_warp.model import Model, Sheet, Stack
+
+FIELD_ATOL = 1e-4
+
+
+def atol_for(backend) -> float:
+    return 0.0 if backend.name == "numpy" else FIELD_ATOL
+
+
+def test_transition_fixture(backend):
+    d = load_npz_fixture("h.npz")
+    for n in range(1, 9):
+        got = np.asarray(backend.transition(d["s"], n), dtype=np.float64)
+        np.testing.assert_allclose(got, d[f"H{n}"], rtol=0, atol=atol_for(backend), err_msg=f"n={n}")
+
+
+def test_csg_fixture(backend):
+    d = load_npz_fixture("csg.npz")
+    A, B, C = d["A"], d["B"], d["C"]
+    for eps in (0.2, 0.05):
+        key = str(eps).replace(".", "p")
+        tol = atol_for(backend)
+        np.testing.assert_allclose(backend.s_abs(A - B, eps), d[f"s_abs_{key}"], rtol=0, atol=tol)
+        np.testing.assert_allclose(backend.soft_min(A, B, eps), d[f"min_{key}"], rtol=0, atol=tol)
+        np.testing.assert_allclose(backend.soft_max(A, B, eps), d[f"max_{key}"], rtol=0, atol=tol)
+        np.testing.assert_allclose(
+            backend.soft_median(A, B, C, eps), d[f"median_{key}"], rtol=0, atol=tol
+        )
+
+
+@pytest.mark.parametrize("case", range(len(load_json_fixture("sheets.json"))))
+def test_sheet_fixture(backend, case):
+    c = load_json_fixture("sheets.json")[case]
+    sheet = Sheet([np.asarray(r) for r in c["rings"]])
+    got = backend.sheet_field(sheet, np.asarray(c["uv"]), delta=c["delta"], n=c["n"])
+    np.testing.assert_allclose(
+        np.asarray(got, np.float64), np.asarray(c["F"]), rtol=0, atol=atol_for(backend),
+        err_msg=f"{c['name']} delta={c['delta']} n={c['n']}",
+    )
+
+
+def _stack(c) -> Stack:
+    return Stack(
+        axis=c["axis"], positions=np.asarray(c["positions"]), spacing=c["spacing"],
+        sheets=[Sheet([np.asarray(r) for r in rings]) for rings in c["sheets"]],
+    )
+
+
+@pytest.mark.parametrize("case", range(len(load_json_fixture("psps.json"))))
+def test_psps_fixture(backend, case):
+    c = load_json_fixture("psps.json")[case]
+    st = _stack(c)
+    pts = np.asarray(c["points"])
+    got = backend.stack_field(st, pts, delta=c["delta"], n=c["n"], tau=c["tau"])
+    np.testing.assert_allclose(
+        np.asarray(got, np.float64), np.asarray(c["F"]), rtol=0, atol=atol_for(backend)
+    )
+    sup = backend.psps_support(st, pts[:, c["axis"]], n=c["n"], tau=c["tau"])
+    np.testing.assert_array_equal(np.asarray(sup), np.asarray(c["support"], dtype=np.int32))
+
+
+def _model(name) -> Model:
+    return Model.from_dict(load_json_fixture(f"model_{name}.json"), source=name)
+
+
+@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
+def test_model_points_fixture(backend, name, mode):
+    d = load_npz_fixture(f"model_{name}_eval.npz")
+    got = backend.evaluate_points(_model(name), d["points"], consensus=mode)
+    np.testing.assert_allclose(
+        np.asarray(got, np.float64), d[f"points_{mode}"], rtol=0, atol=atol_for(backend)
+    )
+
+
+@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
+def test_model_grid_fixture(backend, name, mode):
+    d = load_npz_fixture(f"model_{name}_eval.npz")
+    got = backend.evaluate_grid(_model(name), GridSpec.cube(32), consensus=mode)
+    assert got.dtype == np.float32 and got.shape == (32, 32, 32)
+    np.testing.assert_allclose(got, d[f"grid_{mode}"], rtol=0, atol=atol_for(backend))
+
+
+@pytest.mark.parametrize("name", model_fixture_names())
+def test_model_grid_parts_fixture(backend, name):
+    d = load_npz_fixture(f"model_{name}_eval.npz")
+    parts = backend.evaluate_grid(_model(name), GridSpec.cube(32), parts=True)
+    for key in ("side", "front", "top", "x", "y", "z", "field"):
+        np.testing.assert_allclose(
+            parts[key], d[f"part_{key}"], rtol=0, atol=atol_for(backend), err_msg=key
+        )
+
+
+@pytest.mark.parametrize("name", model_fixture_names())
+def test_grid_matches_points_and_chunking(backend, name):
+    """The grid path (separable / fused) equals the per-point path at the grid samples,
+    and slab-by-slab evaluation under a tiny memory budget equals one block."""
+    model = _model(name)
+    grid = GridSpec((-0.9, -1.0, -0.8), (0.07, 0.06, 0.05), (20, 33, 30))  # not a cube
+    full = backend.evaluate_grid(model, grid)
+    pts = backend.evaluate_points(model, grid.points())
+    np.testing.assert_allclose(full.ravel(), np.asarray(pts, np.float64), rtol=0, atol=2e-6)
+    tiny = backend.evaluate_grid(model, grid, max_memory=1 << 20)  # forces many slabs
+    np.testing.assert_array_equal(tiny, full)

@@ -1,0 +1,65 @@
+"""Reconstruction of synthetic solids whose inside is known analytically.
+
+20,000 clean surface points, default parameters, 64^3 grid, the NumPy
+reference backend.  Thresholds are per shape and consensus mode, set about
+0.02-0.03 below the IoU measured when they were written (README, "Quality
+on synthetic solids"), so a regression of the observation or the field
+fails them while rounding-level changes do not.
+"""
+
+import numpy as np
+import pytest
+from synthetic import SHAPES
+
+from neusoga_warp import reference as ref
+from neusoga_warp.backends import get_backend
+from neusoga_warp.grid import GridSpec
+from neusoga_warp.mesh import mesh_from_field
+from neusoga_warp.model import Params
+from neusoga_warp.pipeline import build_model
+
+#: minimum volumetric IoU against the analytic solid at 64^3
+IOU_MIN = {
+    "sphere": {"hull": 0.85, "intersection": 0.94, "vote": 0.96},
+    "box": {"hull": 0.97, "intersection": 0.90, "vote": 0.97},
+    "torus": {"hull": 0.58, "intersection": 0.94, "vote": 0.90},
+    "l_block": {"hull": 0.97, "intersection": 0.81, "vote": 0.96},
+    "two_boxes": {"hull": 0.97, "intersection": 0.96, "vote": 0.97},
+}
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module", params=sorted(SHAPES))
+def reconstruction(request):
+    rng = np.random.default_rng(1234)
+    pts, inside = SHAPES[request.param](20000, rng)
+    model = build_model(pts, Params())
+    grid = GridSpec.cube(64)
+    parts = get_backend("numpy").evaluate_grid(model, grid, parts=True)
+    truth = inside(model.to_world(grid.points())).reshape(grid.shape)
+    return request.param, model, grid, parts, truth
+
+
+@pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
+def test_iou_and_watertight(reconstruction, mode):
+    name, model, grid, parts, truth = reconstruction
+    F = ref.consensus([parts[k] for k in ("side", "front", "top")],
+                      [parts[k] for k in ("x", "y", "z")], mode, model.params.eps)
+    ours = F > 0.5
+    iou = (ours & truth).sum() / (ours | truth).sum()
+    assert iou >= IOU_MIN[name][mode], f"{name}/{mode}: IoU {iou:.4f}"
+    mesh = mesh_from_field(F, grid, model.center, model.scale)
+    assert mesh.is_watertight, f"{name}/{mode}: mesh not watertight"
+    assert mesh.volume > 0
+    # the mesh volume agrees with the voxel count of the same field (marching
+    # cubes vs voxels: within 3% for these smooth, well-resolved solids)
+    voxel_vol = ours.sum() * np.prod(grid.spacing) * model.scale**3
+    assert mesh.volume == pytest.approx(voxel_vol, rel=0.03)
+
+
+def test_default_field_is_parts_consensus(reconstruction):
+    name, model, grid, parts, truth = reconstruction
+    F = ref.consensus([parts[k] for k in ("side", "front", "top")],
+                      [parts[k] for k in ("x", "y", "z")], model.params.consensus, model.params.eps)
+    np.testing.assert_allclose(parts["field"], F.astype(np.float32), rtol=0, atol=1e-7)
