@@ -80,6 +80,10 @@ def pack_sheets(sheets: list[Sheet], delta: float, *, nbins: int = 128,
     counts = np.zeros(len(sheets) * nbins, dtype=np.int64)
     for s, sheet in enumerate(sheets):
         e = sheet.edges()
+        # an edge that is vertical once rounded to float32 (x0 == x1) has W_k = 0 exactly in
+        # the float32 kernels (and would divide by zero there): drop it here
+        e32 = e.astype(np.float32)
+        e = e[e32[:, 0] != e32[:, 2]]
         base = starts[-1]
         edge_parts.append(e)
         starts.append(base + len(e))

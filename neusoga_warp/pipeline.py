@@ -57,10 +57,20 @@ def observe_plane(uv: np.ndarray, params: Params, timings: Timings | None = None
     """Points in one plane -> oriented rings (SPEC 6.2, 6.4, 6.5). Returns (sheet, radius)."""
     with _timer(timings, f"{stage}rasterize"):
         mask = rasterize(uv, params.raster, min_count=params.min_points_px)
+        # work on the occupied bounding box plus a margin the closing cannot
+        # cross (radius cap + 1): same result as the full raster, much cheaper
+        occ = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if len(occ[0]) == 0:
+            return Sheet([]), 0
+        m = (params.radius if params.radius is not None else params.radius_cap) + 2
+        i0, i1 = max(occ[0][0] - m, 0), min(occ[0][-1] + m + 1, params.raster)
+        j0, j1 = max(occ[1][0] - m, 0), min(occ[1][-1] + m + 1, params.raster)
+        crop = mask[i0:i1, j0:j1]
     with _timer(timings, f"{stage}solidify"):
-        sol = solidify(mask, radius=params.radius, radius_cap=params.radius_cap)
+        sol = solidify(crop, radius=params.radius, radius_cap=params.radius_cap)
     with _timer(timings, f"{stage}trace+simplify"):
-        rings = mask_to_rings(sol.mask, simplify_px=params.simplify_px)
+        rings = mask_to_rings(sol.mask, simplify_px=params.simplify_px,
+                              raster=params.raster, offset=(i0, j0))
     return Sheet(rings), sol.radius
 
 

@@ -12,7 +12,13 @@ def signed_area(ring: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def mask_to_rings(mask: np.ndarray, *, simplify_px: float = 0.5) -> list[np.ndarray]:
+def mask_to_rings(
+    mask: np.ndarray,
+    *,
+    simplify_px: float = 0.5,
+    raster: int | None = None,
+    offset: tuple[int, int] = (0, 0),
+) -> list[np.ndarray]:
     """Oriented rings (outer CCW, holes CW, islands CCW) in plane coordinates.
 
     ``find_contours`` on the mask padded by one pixel at level 0.5, mapped to
@@ -23,7 +29,9 @@ def mask_to_rings(mask: np.ndarray, *, simplify_px: float = 0.5) -> list[np.ndar
 
     Parameters
     ----------
-    mask : (R, R) bool, ``mask[iu, iv]``
+    mask : (R, R) bool, ``mask[iu, iv]``; or a crop of an R x R raster
+    raster, offset : int, (int, int)
+        For a crop: the full raster size R and the crop's first pixel (iu, iv).
 
     Returns
     -------
@@ -32,9 +40,10 @@ def mask_to_rings(mask: np.ndarray, *, simplify_px: float = 0.5) -> list[np.ndar
     from skimage.measure import approximate_polygon, find_contours
 
     mask = np.asarray(mask, dtype=bool)
-    R = mask.shape[0]
-    if mask.shape != (R, R):
+    R = raster if raster is not None else mask.shape[0]
+    if raster is None and mask.shape != (R, R):
         raise ValueError(f"mask must be square, got {mask.shape}")
+    off = np.asarray(offset, dtype=np.float64)
     if not mask.any():
         return []
     p = 2.0 / R
@@ -46,7 +55,8 @@ def mask_to_rings(mask: np.ndarray, *, simplify_px: float = 0.5) -> list[np.ndar
             c = c[:-1]
         if len(c) < 3:
             continue
-        ring = -1.0 + (c[::-1] - 1.0 + 0.5) * p  # padded index -> pixel index -> coordinate
+        # padded index -> pixel index -> pixel-centre coordinate
+        ring = -1.0 + (c[::-1] - 1.0 + off + 0.5) * p
         if abs(signed_area(ring)) < 1e-15:
             continue
         rings.append(np.ascontiguousarray(ring))
