@@ -66,7 +66,17 @@ def test_solidify_closes_dotted_ring():
     res = solidify(m)
     truth = disk(R, 0, 0, 0.6)
     assert iou(res.mask, truth) > 0.95, res.tried
-    assert res.radius >= 2
+    # its last gap closes only well past r0 + patience: growth went on because the
+    # result was still an open, thin band
+    assert res.radius >= res.tried[0][0] + 4, res.tried
+
+
+def test_solidify_thin_solid_stays_itself():
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    bar = (np.abs(uu) < 0.5) & (np.abs(vv) < 2.5 * 2.0 / R)  # 5 pixels thick
+    res = solidify(bar)
+    assert iou(res.mask, bar) > 0.99
 
 
 def test_solidify_keeps_solid_concavity():

@@ -20,10 +20,10 @@ from neusoga_warp.pipeline import build_model
 
 #: minimum volumetric IoU against the analytic solid at 64^3
 IOU_MIN = {
-    "sphere": {"hull": 0.85, "intersection": 0.94, "vote": 0.96},
-    "box": {"hull": 0.97, "intersection": 0.90, "vote": 0.97},
+    "sphere": {"hull": 0.85, "intersection": 0.96, "vote": 0.96},
+    "box": {"hull": 0.97, "intersection": 0.96, "vote": 0.97},
     "torus": {"hull": 0.58, "intersection": 0.94, "vote": 0.90},
-    "l_block": {"hull": 0.97, "intersection": 0.81, "vote": 0.96},
+    "l_block": {"hull": 0.97, "intersection": 0.95, "vote": 0.97},
     "two_boxes": {"hull": 0.97, "intersection": 0.96, "vote": 0.97},
 }
 

@@ -20,9 +20,11 @@ The adaptive radius (decision, see README design notes):
   merged into fewer connected components, or filling jumped (a loop closed,
   so ``fill_holes`` added its inside: more than ``fill_gain`` of the area
   beyond what the dilation itself grew).  Stop after ``patience`` steps in
-  a row without such a change.  A solid region (already one piece, nothing
-  to fill) keeps ``r0``, so its concavities are not rounded off; a dotted
-  ring keeps growing until its last gap closes.
+  a row without such a change, unless the result at the kept radius is
+  still an open curve: a thin band (mean thickness ``2 A / P`` below
+  ``thin_factor * (r + 1)`` pixels) that filling did not fill.  A solid
+  region (one thick piece, nothing to fill) keeps ``r0``, so its concavities
+  are not rounded off; a dotted ring grows until its last gap closes.
 * components of the result smaller than ``min_area_px`` pixels are dropped
   (a stray point must not become a ring of its own).
 """
@@ -106,6 +108,7 @@ def solidify(
     radius_cap: int = 12,
     fill_gain: float = 0.02,
     patience: int = 3,
+    thin_factor: float = 3.0,
     min_area_px: int = 3,
 ) -> SolidifyResult:
     """Solid area of a dotted raster mask (see module docstring).
@@ -117,7 +120,7 @@ def solidify(
         Fixed closing radius in pixels (overrides the adaptive choice).
     radius_cap : int
         Largest adaptive radius.
-    fill_gain, patience : float, int
+    fill_gain, patience, thin_factor : float, int, float
         Adaptive growth rule (module docstring).
     min_area_px : int
         Smallest component kept in the result.
@@ -139,7 +142,19 @@ def solidify(
         cur = _stats(big, r, dist_out)
         tried.append((r, *cur))
         stable = 0
-        while r < cap and stable < patience:
+        open_at: dict[int, bool] = {}
+
+        def still_open(rb: int) -> bool:
+            """The result at radius rb is a thin band that filling did not fill."""
+            if rb not in open_at:
+                _, dil_area, filled_area = _stats(big, rb, dist_out)
+                solid, _ = close_fill(big, rb, dist_out)
+                thick = 2.0 * solid.sum() / max(_perimeter(solid), 1)
+                unfilled = filled_area - dil_area < fill_gain * filled_area
+                open_at[rb] = unfilled and thick < thin_factor * (rb + 1)
+            return open_at[rb]
+
+        while r < cap:
             nxt = _stats(big, r + 1, dist_out)
             tried.append((r + 1, *nxt))
             merged = nxt[0] < cur[0]
@@ -149,6 +164,8 @@ def solidify(
             else:
                 stable += 1
             cur, r = nxt, r + 1
+            if stable >= patience and not still_open(best):
+                break
     solid, _ = close_fill(big, best, dist_out)
     solid = drop_small(solid[pad:pad + R0, pad:pad + R1], min_area_px)
     return SolidifyResult(solid, best, tried)
