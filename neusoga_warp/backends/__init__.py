@@ -16,7 +16,7 @@ from .numpy_backend import NumpyBackend
 BACKEND_NAMES = ("auto", "numpy", "warp", "opencl")
 #: CPU kernel backends in order of preference for ``auto`` (set from bench/
 #: measurements on a 2-core machine; see README "Backends").
-AUTO_CPU_ORDER = ("warp", "opencl")
+AUTO_CPU_ORDER = ("opencl", "warp")
 
 __all__ = [
     "AUTO_CPU_ORDER",
@@ -68,7 +68,8 @@ def get_backend(name: str = "auto", device: str | None = None) -> Backend:
         be = _auto(device)
     else:
         be = _load(name)(device)
-        be.auto_reason = None
+        if not hasattr(be, "auto_reason"):
+            be.auto_reason = None  # a backend's own device="auto" may have set one
     _cache[key] = be
     return be
 
