@@ -74,6 +74,14 @@ def get_backend(name: str = "auto", device: str | None = None) -> Backend:
     return be
 
 
+def _cuda_driver_present() -> bool:
+    """Cheap check for an NVIDIA driver, without importing Warp or CUDA."""
+    import ctypes.util
+    import os
+
+    return os.path.exists("/proc/driver/nvidia/version") or ctypes.util.find_library("cuda") is not None
+
+
 def _auto(device: str | None) -> Backend:
     tried = []
     candidates: list[tuple[str, str | None]] = []
@@ -86,7 +94,11 @@ def _auto(device: str | None) -> Backend:
         else:
             candidates = [("warp", device)]
     else:
-        candidates = [("warp", "cuda")]
+        if _cuda_driver_present():
+            candidates = [("warp", "cuda")]
+        else:
+            # don't import Warp just to hear that there is no GPU
+            tried.append("warp:cuda (no NVIDIA driver library libcuda found)")
         candidates += [(n, "cpu" if n == "warp" else None) for n in AUTO_CPU_ORDER]
         candidates += [("numpy", "cpu")]
     for name, dev in candidates:
