@@ -31,6 +31,7 @@ PARAM_HELP = {
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",
+    "open_radius_cap": "sparse rings that never filled may close up to this radius, pixels (0: off)",
 }
 
 
@@ -230,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_backends)
 
-    for modname in ("cli_model", "cli_extra"):
+    for modname in ("cli_model", "cli_extra", "cli_bench"):
         try:
             mod = __import__(f"neusoga_warp.{modname}", fromlist=["register"])
         except ImportError as exc:

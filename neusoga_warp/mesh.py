@@ -1,4 +1,25 @@
-"""Meshing (SPEC 8): marching cubes on the padded grid, outward faces, world coordinates."""
+"""Meshing (SPEC 8): marching cubes on the padded grid, outward faces, world coordinates.
+
+Two marching-cubes implementations behind one function:
+
+* ``"skimage"``: scikit-image's Lewiner marching cubes (single-threaded C);
+  the fastest choice on a CPU (256^3: ~0.5 s, Warp's CPU kernel ~3.7 s on
+  the 2-core development machine).
+* ``"warp"``: Warp's ``IsoSurfaceMarchingCubes`` (classic tables, consistent
+  face decisions, watertight); the choice when a CUDA device is given.
+
+Either runs on x-slabs of the padded volume when the volume is larger than
+the memory budget.  Adjacent slabs share one layer of samples; the vertices
+on a shared layer are produced by both slabs with bit-identical positions
+(they interpolate the same two samples), and are welded by exact position,
+so a chunked mesh has the same vertices and faces as the one-shot mesh and
+stays watertight.
+
+The mesh is built with ``process=False``: marching cubes already shares its
+vertices, and trimesh's tolerance-based merge (1e-8 in world units) fuses
+distinct vertices that lie closer than that near a grid node, which makes
+edges non-manifold on small models.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +28,22 @@ from pathlib import Path
 import numpy as np
 
 from .errors import NeusogaError
-from .grid import GridSpec
+from .grid import GridSpec, default_max_memory
 from .io import atomic_path
 
 MESH_FORMATS = {".ply", ".stl", ".obj", ".off", ".glb"}
+MC_METHODS = ("auto", "skimage", "warp")
+#: field-value gap kept between any sample and the level (see `_padded_slab`)
+LEVEL_GAP = 1e-3
+#: bytes per voxel of one marching-cubes slab: the padded float32 copy plus
+#: the implementation's working arrays (measured: skimage ~2x the input,
+#: Warp ~13 int32 per node for the edge/vertex/face index arrays)
+MC_BYTES_PER_VOXEL = {"skimage": 12, "warp": 64}
 
 
-def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *, level: float = 0.5):
+def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
+                    level: float = 0.5, method: str = "auto", device: str | None = None,
+                    max_memory: int | None = None):
     """Triangle mesh of ``{F > level}`` in world coordinates ``center + scale * q``.
 
     The volume is padded with one layer of 0 so the surface closes at the
@@ -22,37 +52,171 @@ def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
     Parameters
     ----------
     volume : (nx, ny, nz) float, C order [x, y, z], samples of ``grid``
+    method : {"auto", "skimage", "warp"}
+        ``auto``: Warp on a CUDA ``device``, scikit-image otherwise.
+    device : str, optional
+        Warp device for ``method="warp"`` (default ``cuda`` when present, else ``cpu``).
+    max_memory : int, optional
+        Bytes of working memory for one slab (default: a quarter of available
+        memory, 256 MiB..4 GiB); a larger volume is meshed slab by slab.
 
     Returns
     -------
     trimesh.Trimesh
     """
     import trimesh
-    from skimage.measure import marching_cubes
 
     vol = np.asarray(volume)
     if vol.shape != grid.shape:
         raise NeusogaError(f"volume shape {vol.shape} does not match grid {grid.shape}")
+    if method not in MC_METHODS:
+        raise NeusogaError(f"unknown marching-cubes method {method!r}; use one of {MC_METHODS}")
     vmax = float(np.nanmax(vol)) if vol.size else 0.0
     if not vmax > level:
         raise NeusogaError(
             f"the field never exceeds {level} (max {vmax:.3g}): the reconstruction has no surface"
         )
-    padded = np.pad(vol.astype(np.float32, copy=False), 1, mode="constant", constant_values=0.0)
-    # A sample exactly at the level puts a marching-cubes vertex on a grid
-    # point, and the degenerate triangles dropped there open the surface.
-    # Count such samples as outside (one float32 ulp below the level).
-    padded[padded == np.float32(level)] = np.nextafter(np.float32(level), np.float32(0))
-    verts, faces, _, _ = marching_cubes(
-        padded, level=level, spacing=grid.spacing, allow_degenerate=False
-    )
+    if method == "auto":
+        method = "warp" if device is not None and str(device).startswith("cuda") else "skimage"
+    verts, faces = marching_cubes_chunked(vol, level, method=method, device=device,
+                                          max_memory=max_memory)
     # padded index i -> sample i - 1 at origin + (i - 1 + 0.5) * spacing
-    q = verts + np.asarray(grid.origin) - 0.5 * np.asarray(grid.spacing)
+    sp = np.asarray(grid.spacing)
+    q = verts * sp + (np.asarray(grid.origin) - 0.5 * sp)
     world = np.asarray(center, dtype=np.float64) + float(scale) * q
-    mesh = trimesh.Trimesh(vertices=world, faces=faces[:, ::-1], process=True)
+    mesh = trimesh.Trimesh(vertices=world, faces=faces, process=False)
     if mesh.volume < 0:
         mesh.invert()
     return mesh
+
+
+def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
+    """Padded planes [a, b] (inclusive) of ``vol`` (one layer of 0 around it), float32.
+
+    Samples within `LEVEL_GAP` of the level are moved to ``level -+ LEVEL_GAP``
+    (those at or below the level down, those above it up: no sample changes
+    side).  Every interpolated vertex then lies at least ~LEVEL_GAP of a cell
+    from any grid node, so two vertices never share a position: no degenerate
+    triangles, and the vertices of a shared slab layer are welded by exact
+    position without ambiguity.  The surface moves by at most ~LEVEL_GAP / |dF|
+    of a cell (|dF| the difference of the two samples; 1e-3 cell for a sharp edge).
+    """
+    nx, ny, nz = vol.shape
+    out = np.zeros((b - a + 1, ny + 2, nz + 2), np.float32)
+    s0, s1 = max(a - 1, 0), min(b - 1, nx - 1)  # padded plane i is sample plane i - 1
+    if s1 >= s0:
+        out[s0 + 1 - a:s1 + 2 - a, 1:-1, 1:-1] = vol[s0:s1 + 1]
+    lv, gap = np.float32(level), np.float32(LEVEL_GAP)
+    near = np.abs(out - lv) < gap
+    if near.any():
+        vals = out[near]
+        out[near] = np.where(vals > lv, lv + gap, lv - gap)
+    return out
+
+
+def _mc_skimage(slab: np.ndarray, level: float, x0: int):
+    from skimage.measure import marching_cubes
+
+    verts, faces, _, _ = marching_cubes(slab, level=level, allow_degenerate=True)
+    v = verts.astype(np.float64)
+    v[:, 0] += x0
+    # scikit-image winds faces for gradient descent (inside low); ours is inside high
+    return v, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
+
+
+def _mc_warp(slab: np.ndarray, level: float, x0: int, device: str | None):
+    import warp as wp
+    import warp.geometry  # registers wp.geometry
+
+    wp.config.quiet = True
+    dev = device or ("cuda" if wp.is_cuda_available() else "cpu")
+    field = wp.array(slab, dtype=wp.float32, device=dev)
+    nx, ny, nz = slab.shape
+    # global index coordinates: a shared layer has the same coordinates in
+    # both slabs, so its vertices come out bit-identical
+    lower = wp.vec3(float(x0), 0.0, 0.0)
+    upper = wp.vec3(float(x0 + nx - 1), float(ny - 1), float(nz - 1))
+    mc = wp.geometry.IsoSurfaceMarchingCubes
+    verts, tris = mc.extract(field, level, lower=lower, upper=upper)
+    v = verts.numpy().astype(np.float64)  # .numpy() synchronises the device
+    f = tris.numpy().reshape(-1, 3).astype(np.int64)
+    # Warp counts F >= level as inside and winds faces inward
+    return v, np.ascontiguousarray(f[:, ::-1])
+
+
+def _slab_rows(shape, budget: int, bytes_per_voxel: int) -> int:
+    """Padded x-planes per slab (>= 2) that fit the budget."""
+    plane = (shape[1] + 2) * (shape[2] + 2)
+    return int(max(2, budget // max(plane * bytes_per_voxel, 1)))
+
+
+def _weld(keys_a: np.ndarray, idx_a: np.ndarray, keys_b: np.ndarray) -> np.ndarray:
+    """For each row of ``keys_b``, the entry of ``idx_a`` with the identical row (or -1)."""
+    if len(keys_b) == 0 or len(keys_a) == 0:
+        return np.full(len(keys_b), -1, np.int64)
+    va = np.ascontiguousarray(keys_a).view(np.dtype((np.void, keys_a.itemsize * 3))).ravel()
+    vb = np.ascontiguousarray(keys_b).view(np.dtype((np.void, keys_b.itemsize * 3))).ravel()
+    order = np.argsort(va, kind="stable")
+    sa = va[order]
+    pos = np.minimum(np.searchsorted(sa, vb), len(sa) - 1)
+    hit = sa[pos] == vb
+    return np.where(hit, idx_a[order[pos]], -1)
+
+
+def marching_cubes_chunked(volume: np.ndarray, level: float = 0.5, *, method: str = "skimage",
+                           device: str | None = None, max_memory: int | None = None):
+    """Marching cubes of the 1-padded volume, slab by slab, welded into one mesh.
+
+    Parameters
+    ----------
+    volume : (nx, ny, nz) float, unpadded samples
+
+    Returns
+    -------
+    verts : (v, 3) float64, padded index coordinates
+    faces : (f, 3) int64, outward for ``{F > level}``
+    """
+    if method not in ("skimage", "warp"):
+        raise NeusogaError(f"unknown marching-cubes method {method!r}")
+    vol = np.asarray(volume)
+    npad = vol.shape[0] + 2
+    budget = int(max_memory or default_max_memory())
+    rows = min(npad, _slab_rows(vol.shape, budget, MC_BYTES_PER_VOXEL[method]))
+    all_v, all_f = [], []
+    n_total = 0
+    seam = None  # (positions, global indices) of the vertices near the shared plane
+    a = 0
+    while True:
+        b = min(a + rows - 1, npad - 1)
+        slab = _padded_slab(vol, a, b, level)
+        if not slab.min() < level < slab.max():
+            v, f = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # no surface crosses it
+        elif method == "skimage":
+            v, f = _mc_skimage(slab, level, a)
+        else:
+            v, f = _mc_warp(slab, level, a, device)
+        del slab
+        to_global = np.empty(len(v), np.int64)
+        new = np.ones(len(v), bool)
+        if seam is not None and len(v):
+            # the vertices of the shared plane a, produced by both slabs from
+            # the same two samples: identical positions, weld them
+            on = np.flatnonzero(np.abs(v[:, 0] - a) <= 0.5)
+            match = _weld(seam[0], seam[1], v[on])
+            hit = on[match >= 0]
+            to_global[hit] = match[match >= 0]
+            new[hit] = False
+        n_new = int(new.sum())
+        to_global[new] = np.arange(n_total, n_total + n_new)
+        all_v.append(v[new])
+        all_f.append(to_global[f])
+        n_total += n_new
+        if b >= npad - 1:
+            break
+        on = np.flatnonzero(np.abs(v[:, 0] - b) <= 0.5)
+        seam = (v[on], to_global[on])
+        a = b  # the next slab starts at this slab's last plane
+    return np.concatenate(all_v), np.concatenate(all_f)
 
 
 def mesh_stats(mesh) -> dict:

@@ -56,6 +56,7 @@ class Params:
     radius: int | None = None  # closing radius in pixels; None = adaptive
     radius_cap: int = 12  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
+    open_radius_cap: int = 24  # sparse rings that never filled may close up to this radius, px
 
     @property
     def pixel(self) -> float:
@@ -104,6 +105,11 @@ class Params:
             (
                 isinstance(self.min_points_px, (int, np.integer)) and self.min_points_px >= 1,
                 f"min_points_px must be an integer >= 1, got {self.min_points_px}",
+            ),
+            (
+                isinstance(self.open_radius_cap, (int, np.integer))
+                and 0 <= self.open_radius_cap <= 256,
+                f"open_radius_cap must be an integer in 0..256, got {self.open_radius_cap}",
             ),
         ]
         for ok, msg in checks:

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,25 +20,66 @@ from .grid import GridSpec
 from .io import validate_points
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
 from .observe import mask_to_rings, normalize, rasterize, slab_layout, solidify
+from .observe.raster import pixel_index, raster_counts
 from .progress import NullProgress, Progress
 
 
 @dataclass
 class Timings:
-    """Seconds per stage, in the order they ran."""
+    """Seconds per stage, in the order they ran, and peak resident memory.
+
+    ``stages`` holds wall-clock seconds and sums to the run time.  Stages run
+    by a worker pool are also in ``worker`` (seconds summed over the tasks,
+    i.e. CPU-side work; their wall time is the pool stage in ``stages``).
+    ``peak_rss_mib``: the process's resident-memory high-water mark (MiB)
+    when each stage ended, so the stage that raised it is visible.
+    """
 
     stages: dict[str, float] = field(default_factory=dict)
+    worker: dict[str, float] = field(default_factory=dict)
+    peak_rss_mib: dict[str, float] = field(default_factory=dict)
+    workers: int = 1  # processes of the observation pool
 
     def add(self, name: str, seconds: float) -> None:
         self.stages[name] = self.stages.get(name, 0.0) + seconds
+        peak = peak_rss_mib()
+        if peak is not None:
+            self.peak_rss_mib[name] = peak
+
+    def add_worker(self, name: str, seconds: float) -> None:
+        self.worker[name] = self.worker.get(name, 0.0) + seconds
 
     def table(self) -> str:
         total = sum(self.stages.values())
-        lines = [f"{'stage':<28}{'seconds':>10}{'share':>8}"]
+        lines = [f"{'stage':<36}{'seconds':>10}{'share':>8}{'peak MiB':>10}"]
         for k, v in self.stages.items():
-            lines.append(f"{k:<28}{v:>10.3f}{100 * v / max(total, 1e-12):>7.1f}%")
-        lines.append(f"{'total':<28}{total:>10.3f}")
+            pk = self.peak_rss_mib.get(k)
+            lines.append(f"{k:<36}{v:>10.3f}{100 * v / max(total, 1e-12):>7.1f}%"
+                         f"{'' if pk is None else f'{pk:>10.0f}'}")
+        lines.append(f"{'total':<36}{total:>10.3f}")
+        if self.worker:
+            lines.append(f"work inside the pool ({self.workers} processes; seconds summed "
+                         "over tasks):")
+            for k, v in self.worker.items():
+                lines.append(f"  {k:<34}{v:>10.3f}")
         return "\n".join(lines)
+
+
+def peak_rss_mib() -> float | None:
+    """Resident-memory high-water mark of this process, MiB (None where unknown)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except (ImportError, OSError):
+        return None
 
 
 class _timer:
@@ -52,26 +95,120 @@ class _timer:
         return False
 
 
+def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
+    """(i0, i1, j0, j1): the occupied bounding box plus a margin the closing cannot cross.
+
+    Solidifying the crop gives the same result as the full raster, much
+    cheaper.  None for an empty mask.
+    """
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    cap = max(params.radius_cap, getattr(params, "open_radius_cap", 0))
+    m = (params.radius if params.radius is not None else cap) + 2
+    R = params.raster
+    return (max(rows[0] - m, 0), min(rows[-1] + m + 1, R),
+            max(cols[0] - m, 0), min(cols[-1] + m + 1, R))
+
+
+def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, float]:
+    """Raster mask -> (sheet, closing radius, solidify seconds, trace seconds) (SPEC 6.4, 6.5).
+
+    A pure function of its arguments: the pool runs it in worker processes.
+    """
+    box = crop_box(mask, params)
+    if box is None:
+        return Sheet([]), 0, 0.0, 0.0
+    return _observe_crop(mask[box[0]:box[1], box[2]:box[3]], (box[0], box[2]), params)
+
+
+def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
+    t0 = time.perf_counter()
+    sol = solidify(crop, radius=params.radius, radius_cap=params.radius_cap,
+                   open_radius_cap=params.open_radius_cap)
+    t1 = time.perf_counter()
+    rings = mask_to_rings(sol.mask, simplify_px=params.simplify_px,
+                          raster=params.raster, offset=offset)
+    return Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
+
+
+def _observe_task(task):
+    crop, offset, params = task
+    if crop is None:
+        return Sheet([]), 0, 0.0, 0.0
+    return _observe_crop(crop, offset, params)
+
+
 def observe_plane(uv: np.ndarray, params: Params, timings: Timings | None = None,
                   stage: str = "") -> tuple[Sheet, int]:
     """Points in one plane -> oriented rings (SPEC 6.2, 6.4, 6.5). Returns (sheet, radius)."""
     with _timer(timings, f"{stage}rasterize"):
         mask = rasterize(uv, params.raster, min_count=params.min_points_px)
-        # work on the occupied bounding box plus a margin the closing cannot
-        # cross (radius cap + 1): same result as the full raster, much cheaper
-        occ = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if len(occ[0]) == 0:
-            return Sheet([]), 0
-        m = (params.radius if params.radius is not None else params.radius_cap) + 2
-        i0, i1 = max(occ[0][0] - m, 0), min(occ[0][-1] + m + 1, params.raster)
-        j0, j1 = max(occ[1][0] - m, 0), min(occ[1][-1] + m + 1, params.raster)
-        crop = mask[i0:i1, j0:j1]
-    with _timer(timings, f"{stage}solidify"):
-        sol = solidify(crop, radius=params.radius, radius_cap=params.radius_cap)
-    with _timer(timings, f"{stage}trace+simplify"):
-        rings = mask_to_rings(sol.mask, simplify_px=params.simplify_px,
-                              raster=params.raster, offset=(i0, j0))
-    return Sheet(rings), sol.radius
+    sheet, r, ts, tt = observe_mask(mask, params)
+    if timings is not None:
+        timings.add(f"{stage}solidify", ts)
+        timings.add(f"{stage}trace+simplify", tt)
+    return sheet, r
+
+
+def default_workers() -> int:
+    """Worker processes for the per-image observation work.
+
+    ``NEUSOGA_WORKERS`` if set, else the usable cores that are idle now
+    (cores minus the 1-minute load average, plus this process, at least 1): on
+    a shared machine whose cores are busy a pool only adds overhead (measured:
+    2 workers on 2 cores at load 4 took 1.1x the serial time).  The result does
+    not depend on the number of workers.
+    """
+    env = os.environ.get("NEUSOGA_WORKERS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise NeusogaError(f"NEUSOGA_WORKERS must be an integer, got {env!r}") from None
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    try:
+        idle = cores - os.getloadavg()[0]
+    except OSError:
+        idle = cores
+    return int(max(1, min(cores, math.floor(idle + 1.0))))
+
+
+def _pool(workers: int):
+    """A process pool (fork where the platform has it: the workers start in ms), or None."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    methods = mp.get_all_start_methods()
+    if "fork" not in methods:
+        return None  # spawn would re-import everything per worker: not worth it for ~1 s of work
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+
+
+def _run_tasks(tasks: list, workers: int, progress: Progress):
+    """``_observe_task`` over tasks, in order; a process pool when workers > 1."""
+    pool = _pool(workers) if workers > 1 and len(tasks) > 1 else None
+    if pool is None:
+        for t in tasks:
+            yield _observe_task(t)
+            progress.update()
+        return
+    import warnings
+
+    with pool, warnings.catch_warnings():
+        # Python >= 3.12 warns when forking a process that has threads (a Warp
+        # or PoCL thread pool may exist here); the workers only run NumPy/SciPy
+        # on their own data and never touch those libraries.
+        warnings.filterwarnings("ignore", message=r".*fork\(\) may lead to deadlocks",
+                                category=DeprecationWarning)
+        # chunks of a few tasks: fewer round trips, still balanced over the workers
+        chunk = max(1, len(tasks) // (8 * workers))
+        for res in pool.map(_observe_task, tasks, chunksize=chunk):
+            yield res
+            progress.update()
 
 
 def build_model(
@@ -80,8 +217,15 @@ def build_model(
     *,
     progress: Progress | None = None,
     timings: Timings | None = None,
+    workers: int | None = None,
 ) -> Model:
     """Observe a point cloud and build its symbolic model (no field evaluation).
+
+    Rasterization is vectorized in this process (the cloud is sorted along
+    each axis once; every slab is a contiguous range of pixel indices,
+    counted with one ``bincount``); the per-image work (solidify, trace,
+    simplify) depends only on the small cropped mask and runs in a process
+    pool.  The result is the same, bit for bit, for any number of workers.
 
     Parameters
     ----------
@@ -89,6 +233,9 @@ def build_model(
         The cloud, any units; no normals needed.
     params : Params
         SPEC parameters (defaults when None).
+    workers : int, optional
+        Worker processes for the per-image work (default `default_workers`;
+        1 runs everything in this process).
 
     Returns
     -------
@@ -96,42 +243,63 @@ def build_model(
     """
     params = (params or Params()).validate()
     points = validate_points(points)
+    workers = default_workers() if workers is None else max(1, int(workers))
     with _timer(timings, "normalize"):
         q, c, s = normalize(points)
-    layouts = [
-        slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=params.raster)
-        for a in range(3)
-    ]
-    total = 3 + sum(len(lay.positions) for lay in layouts)
+    R = params.raster
     progress = progress or NullProgress()
-    progress.total = total
-    views, view_r = [], []
+    tasks, stage_of, counts = [], [], [[], [], []]
+    layouts = []
+    # views (SPEC 6.3): every point in each plane
+    # the view along axis a and the slices along axis a share one plane: the
+    # flat pixel index of every point in it is computed once
+    plane_pix = []
     for a in range(3):
-        sheet, r = observe_plane(q[:, list(PLANE_AXES[a])], params, timings, f"view {VIEW_NAMES[a]}: ")
-        views.append(sheet)
-        view_r.append(r)
-        progress.update()
-    stacks, radii, counts = [], [], []
-    for lay in layouts:
-        a = lay.axis
-        plane = list(PLANE_AXES[a])
-        sheets, rs, ns = [], [], []
-        for k in range(len(lay.positions)):
-            i0, i1 = lay.bounds[k]
-            idx = lay.order[i0:i1]
-            ns.append(int(i1 - i0))
-            if len(idx) == 0:
-                sheets.append(Sheet([]))
-                rs.append(0)
-            else:
-                sheet, r = observe_plane(q[idx][:, plane], params, timings, f"slices {AXIS_NAMES[a]}: ")
-                sheets.append(sheet)
-                rs.append(r)
-            progress.update()
-        stacks.append(Stack(axis=a, positions=lay.positions, spacing=lay.spacing, sheets=sheets))
-        radii.append(rs)
-        counts.append(ns)
+        with _timer(timings, f"view {VIEW_NAMES[a]}: rasterize"):
+            u, v = PLANE_AXES[a]
+            pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
+            plane_pix.append(pix)
+            mask = raster_counts(pix, R) >= params.min_points_px
+            tasks.append(_crop_task(mask, params))
+            stage_of.append(f"view {VIEW_NAMES[a]}")
+    # slices: one sort per axis, slabs are contiguous ranges of it
+    for a in range(3):
+        with _timer(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
+            lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
+            layouts.append(lay)
+            pix = plane_pix[a][lay.order]
+            plane_pix[a] = None
+            for i0, i1 in lay.bounds:
+                counts[a].append(int(i1 - i0))
+                if i1 == i0:
+                    tasks.append((None, (0, 0), params))
+                else:
+                    mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
+                    tasks.append(_crop_task(mask, params))
+                stage_of.append(f"slices {AXIS_NAMES[a]}")
+            del pix
+    progress.total = len(tasks)
+    t0 = time.perf_counter()
+    results = list(_run_tasks(tasks, workers, progress))
+    wall = time.perf_counter() - t0
     progress.close()
+    if timings is not None:
+        for (_, _, ts, tt), st in zip(results, stage_of, strict=True):
+            timings.add_worker(f"{st}: solidify", ts)
+            timings.add_worker(f"{st}: trace+simplify", tt)
+        timings.workers = workers
+        timings.add("solidify+trace (pool)", wall)
+    views = [r[0] for r in results[:3]]
+    view_r = [r[1] for r in results[:3]]
+    stacks, radii = [], []
+    k = 3
+    for lay in layouts:
+        K = len(lay.positions)
+        part = results[k:k + K]
+        k += K
+        stacks.append(Stack(axis=lay.axis, positions=lay.positions, spacing=lay.spacing,
+                            sheets=[r[0] for r in part]))
+        radii.append([r[1] for r in part])
     meta = {
         "generator": f"neusoga-warp {__version__}",
         "n_points": len(points),
@@ -141,6 +309,13 @@ def build_model(
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
     return Model(center=c, scale=s, params=params, views=views, stacks=stacks, metadata=meta)
+
+
+def _crop_task(mask: np.ndarray, params: Params):
+    box = crop_box(mask, params)
+    if box is None:
+        return (None, (0, 0), params)
+    return (np.ascontiguousarray(mask[box[0]:box[1], box[2]:box[3]]), (box[0], box[2]), params)
 
 
 @dataclass
@@ -163,6 +338,8 @@ def reconstruct(
     max_memory: int | None = None,
     show_progress: bool | None = None,
     log: Callable[[str], None] | None = None,
+    workers: int | None = None,
+    mesh_method: str = "auto",
 ) -> Reconstruction:
     """Points in, watertight mesh and symbolic model out.
 
@@ -172,6 +349,11 @@ def reconstruct(
     grid : int or GridSpec
         ``G`` for the default ``G^3`` grid over the domain [-1, 1]^3.
     backend, device : see ``neusoga backends``.
+    workers : int, optional
+        Processes for the per-image observation work (`build_model`).
+    mesh_method : {"auto", "skimage", "warp"}
+        Marching cubes (`neusoga_warp.mesh.mesh_from_field`); ``auto`` uses
+        Warp's on a CUDA backend, scikit-image's otherwise.
     """
     from .backends import get_backend
     from .mesh import mesh_from_field
@@ -184,7 +366,7 @@ def reconstruct(
         log(be.auto_reason)
     model = build_model(
         points, params, timings=timings,
-        progress=Progress(1, "observe", enabled=show_progress),
+        progress=Progress(1, "observe", enabled=show_progress), workers=workers,
     )
     model.metadata["backend"] = be.label
     t0 = time.perf_counter()
@@ -192,7 +374,9 @@ def reconstruct(
         volume = be.evaluate_grid(model, gspec, max_memory=max_memory, progress=prog)
     timings.add(f"field ({be.label})", time.perf_counter() - t0)
     with _timer(timings, "marching cubes"):
-        mesh = mesh_from_field(volume, gspec, model.center, model.scale)
+        mesh_device = be.device if be.name == "warp" else None
+        mesh = mesh_from_field(volume, gspec, model.center, model.scale, method=mesh_method,
+                               device=mesh_device, max_memory=max_memory)
     if len(mesh.faces) == 0:
         raise NeusogaError("marching cubes produced an empty mesh")
     return Reconstruction(model, gspec, volume, mesh, be.label, timings)

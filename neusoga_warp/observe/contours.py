@@ -37,7 +37,9 @@ def mask_to_rings(
     -------
     list of (m, 2) float64
     """
-    from skimage.measure import approximate_polygon, find_contours
+    from skimage.measure import find_contours
+
+    from .simplify import approximate_polygons
 
     mask = np.asarray(mask, dtype=bool)
     R = raster if raster is not None else mask.shape[0]
@@ -48,9 +50,10 @@ def mask_to_rings(
         return []
     p = 2.0 / R
     rings = []
-    for c in find_contours(np.pad(mask, 1).astype(np.float64), 0.5):
-        if simplify_px > 0:
-            c = approximate_polygon(c, tolerance=simplify_px)
+    contours = find_contours(np.pad(mask, 1).astype(np.float64), 0.5)
+    if simplify_px > 0:
+        contours = approximate_polygons(contours, simplify_px)
+    for c in contours:
         if len(c) > 1 and np.array_equal(c[0], c[-1]):
             c = c[:-1]
         if len(c) < 3:

@@ -26,12 +26,19 @@ def rasterize(uv: np.ndarray, R: int, *, min_count: int = 1) -> np.ndarray:
     ----------
     uv : (m, 2) float, plane coordinates in [-1, 1]
     """
-    counts = np.zeros(R * R, dtype=np.int64)
-    if len(uv):
-        iu = pixel_index(uv[:, 0], R)
-        iv = pixel_index(uv[:, 1], R)
-        counts = np.bincount(iu * R + iv, minlength=R * R)
-    return (counts >= min_count).reshape(R, R)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    pix = pixel_index(uv[:, 0], R) * R + pixel_index(uv[:, 1], R)
+    return raster_counts(pix, R) >= min_count
+
+
+def raster_counts(pix: np.ndarray, R: int) -> np.ndarray:
+    """(R, R) int64 points per pixel, from flat pixel indices ``iu * R + iv``.
+
+    The pipeline computes the flat indices of the whole cloud once per plane
+    and counts each slab's contiguous range of them: one ``bincount`` per
+    image, no gathering or flooring per slice.
+    """
+    return np.bincount(pix, minlength=R * R).reshape(R, R)
 
 
 @dataclass

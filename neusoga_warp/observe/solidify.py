@@ -27,6 +27,16 @@ The adaptive radius (decision, see README design notes):
   are not rounded off; a dotted ring grows until its last gap closes.
 * components of the result smaller than ``min_area_px`` pixels are dropped
   (a stray point must not become a ring of its own).
+* open-band rescue (``open_radius_cap``, issue 6): a sparse slice whose
+  dotted ring has gaps wider than ``2 * radius_cap`` never fills, and the
+  erosion leaves a few fragments where the section should be; one such
+  slice punches a hole through "intersection" and, on two axes at once,
+  through "vote" (seen on the L-block at 10k points: 1 slice in 6).  When no
+  radius up to the cap filled anything, keep growing up to
+  ``open_radius_cap`` and take the first radius at which filling adds at
+  least ``open_fill`` of the filled area (the ring closed).  If none does,
+  the section is genuinely open and the result is as before.
+  ``open_radius_cap <= radius_cap`` turns the rescue off.
 """
 
 from __future__ import annotations
@@ -59,6 +69,16 @@ def point_spacing_px(mask: np.ndarray) -> float:
     return float(np.percentile(d[:, 1], 90))
 
 
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass."""
+    lab, n = ndimage.label(~mask)
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    outside = np.zeros(n + 1, bool)
+    outside[border] = True
+    outside[0] = False
+    return ~outside[lab]
+
+
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
     inner = ndimage.binary_erosion(mask, structure=ndimage.generate_binary_structure(2, 1))
@@ -71,12 +91,12 @@ def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None):
     Returns (solid, fill_gain_pixels).
     """
     if r == 0:
-        filled = ndimage.binary_fill_holes(mask)
+        filled = fill_holes(mask)
         return filled, int(filled.sum() - mask.sum())
     if dist_out is None:
         dist_out = ndimage.distance_transform_edt(~mask)
     dil = dist_out <= r
-    filled = ndimage.binary_fill_holes(dil)
+    filled = fill_holes(dil)
     gain = int(filled.sum() - dil.sum())
     solid = ndimage.distance_transform_edt(filled) > r
     return solid, gain
@@ -86,7 +106,7 @@ def _stats(big: np.ndarray, r: int, dist_out: np.ndarray) -> tuple[int, int, int
     """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
     dil = dist_out <= r
     _, ncomp = ndimage.label(dil)
-    filled_area = int(ndimage.binary_fill_holes(dil).sum())
+    filled_area = int(fill_holes(dil).sum())
     return int(ncomp), int(dil.sum()), filled_area
 
 
@@ -110,6 +130,8 @@ def solidify(
     patience: int = 3,
     thin_factor: float = 3.0,
     min_area_px: int = 3,
+    open_radius_cap: int = 24,
+    open_fill: float = 0.25,
 ) -> SolidifyResult:
     """Solid area of a dotted raster mask (see module docstring).
 
@@ -124,13 +146,16 @@ def solidify(
         Adaptive growth rule (module docstring).
     min_area_px : int
         Smallest component kept in the result.
+    open_radius_cap, open_fill : int, float
+        Open-band rescue (module docstring); adaptive radius only.
     """
     mask = np.asarray(mask, dtype=bool)
     R0, R1 = mask.shape
     if not mask.any():
         return SolidifyResult(mask.copy(), 0, [])
     cap = radius if radius is not None else radius_cap
-    pad = cap + 1
+    rescue = radius is None and open_radius_cap > cap
+    pad = (open_radius_cap if rescue else cap) + 1
     big = np.pad(mask, pad)
     dist_out = ndimage.distance_transform_edt(~big) if cap > 0 else None
     tried = []
@@ -166,6 +191,14 @@ def solidify(
             cur, r = nxt, r + 1
             if stable >= patience and not still_open(best):
                 break
+        if rescue and all(t[3] - t[2] <= fill_gain * t[3] for t in tried):
+            # nothing ever filled: an open band, or a ring with gaps > 2 * cap
+            for rr in range(r + 1, open_radius_cap + 1):
+                nxt = _stats(big, rr, dist_out)
+                tried.append((rr, *nxt))
+                if nxt[2] - nxt[1] >= open_fill * nxt[2]:
+                    best = rr
+                    break
     solid, _ = close_fill(big, best, dist_out)
     solid = drop_small(solid[pad:pad + R0, pad:pad + R1], min_area_px)
     return SolidifyResult(solid, best, tried)

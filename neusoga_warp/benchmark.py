@@ -1,0 +1,951 @@
+"""The benchmark suite behind ``neusoga bench`` (and ``python -m bench`` in the repository).
+
+Three parts, run in one process so their numbers are comparable:
+
+1. **backends**: `Backend.evaluate_grid` for every backend/device present
+   (NumPy reference, Warp CPU with 1 and all threads, OpenCL, Warp CUDA) at
+   each grid size.  Model building, backend construction, kernel compilation
+   and one warm-up evaluation happen outside the timed region; every timed
+   run writes a preallocated float32 volume on the host (so a device is
+   synchronised before the clock stops).
+2. **end to end**: points sampled from a mesh -> watertight mesh at each
+   (points, grid) pair, with the stage profile of `neusoga_warp.pipeline.reconstruct`
+   (normalize, rasterize per view and axis, solidify + trace in the pool,
+   field, marching cubes) plus export, and the peak resident memory.
+3. **Open3D Poisson** (optional, ``pip install neusoga-warp[bench]``) on the
+   same cloud: ``estimate_normals`` + ``orient_normals_consistent_tangent_plane(k)``
+   + ``create_from_point_cloud_poisson(depth)``, each timed.
+
+Every configuration runs ``warmup`` untimed and ``repeat`` timed times;
+reported: the median, the spread (min-max) and the peak RSS (Linux VmHWM
+reset before the configuration, else a sampling thread; "delta" = peak minus
+the RSS before it started).  Output: readable tables, a JSON document with
+the machine (CPU, cores, memory, GPU, package versions), and optionally a PNG
+chart (matplotlib).
+
+TODO(bench_backends): ``bench/bench_backends.py`` (the Warp engineer's
+comparison script) keeps its own copy of the backend-id parsing and timing;
+once its author has finished, it should become a thin wrapper over
+`run_backends` / `make_backend` here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SCHEMA_VERSION = 1
+#: bench backend ids: numpy | warp-cpu | warp-cpu-N (N threads) | warp-cuda | opencl
+DEFAULT_BACKENDS = ("numpy", "warp-cpu-1", "warp-cpu", "opencl", "warp-cuda")
+SHARED_DATA_CANDIDATES = ("shared/data", "../shared/data", "../../shared/data")
+
+
+# -- memory ----------------------------------------------------------------------
+def _status_kib(key: str) -> int | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def rss_mib() -> float | None:
+    kib = _status_kib("VmRSS")
+    if kib is None:
+        try:
+            import psutil
+
+            return psutil.Process().memory_info().rss / 2**20
+        except ImportError:
+            return None
+    return kib / 1024.0
+
+
+def _reset_hwm() -> bool:
+    """Reset VmHWM to the current RSS (Linux >= 4.0); False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return _status_kib("VmHWM") is not None
+    except OSError:
+        return False
+
+
+class PeakMemory:
+    """Peak resident memory of a region: ``with PeakMemory() as m: ...; m.peak_mib, m.delta_mib``.
+
+    Uses the kernel's high-water mark (VmHWM, reset on entry) where it can be
+    reset, else samples the RSS every ``interval`` seconds in a thread
+    (psutil or /proc).  Memory of child processes (the observation pool) is
+    not included; ``children_peak_mib`` is the largest child's peak so far.
+    """
+
+    def __init__(self, interval: float = 0.005):
+        self.interval = interval
+        self.base_mib = self.peak_mib = self.delta_mib = None
+        self.method = None
+        self._stop = threading.Event()
+        self._thread = None
+
+    def __enter__(self):
+        self.base_mib = rss_mib()
+        if _reset_hwm():
+            self.method = "VmHWM"
+        elif self.base_mib is not None:
+            self.method = "sampling"
+            self._sampled = self.base_mib
+            self._thread = threading.Thread(target=self._sample, daemon=True)
+            self._thread.start()
+        return self
+
+    def _sample(self):
+        while not self._stop.wait(self.interval):
+            r = rss_mib()
+            if r is not None and r > self._sampled:
+                self._sampled = r
+
+    def __exit__(self, *exc):
+        if self.method == "VmHWM":
+            self.peak_mib = _status_kib("VmHWM") / 1024.0
+        elif self.method == "sampling":
+            self._stop.set()
+            self._thread.join()
+            self.peak_mib = max(self._sampled, rss_mib() or 0.0)
+        if self.peak_mib is not None and self.base_mib is not None:
+            self.delta_mib = self.peak_mib - self.base_mib
+        try:
+            import resource
+
+            self.children_peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        except (ImportError, OSError):
+            self.children_peak_mib = None
+        return False
+
+
+# -- machine ----------------------------------------------------------------------
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for dist in (
+        "neusoga-warp",
+        "numpy",
+        "scipy",
+        "scikit-image",
+        "trimesh",
+        "warp-lang",
+        "pyopencl",
+        "open3d",
+        "psutil",
+        "matplotlib",
+    ):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def _gpus() -> list[dict]:
+    """GPUs Warp (CUDA) or OpenCL can see; never initialises anything that is absent."""
+    gpus = []
+    try:
+        from .backends.warp_backend import _ensure_warp
+
+        wp = _ensure_warp()
+        for d in wp.get_cuda_devices():
+            gpus.append(
+                {
+                    "api": "cuda",
+                    "name": d.name,
+                    "alias": d.alias,
+                    "memory_gib": round(getattr(d, "total_memory", 0) / 2**30, 1),
+                }
+            )
+    except Exception:  # no Warp, no driver: not a GPU
+        pass
+    try:
+        import pyopencl as cl
+
+        for p in cl.get_platforms():
+            for d in p.get_devices():
+                if d.type & cl.device_type.GPU:
+                    gpus.append(
+                        {
+                            "api": "opencl",
+                            "name": d.name.strip(),
+                            "memory_gib": round(d.global_mem_size / 2**30, 1),
+                        }
+                    )
+    except Exception:
+        pass
+    return gpus
+
+
+def machine_info() -> dict:
+    """CPU model, cores, memory, GPUs, load and package versions."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info = {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()}
+    try:
+        info["usable_cores"] = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        info["usable_cores"] = os.cpu_count()
+    from .grid import available_memory
+
+    try:
+        info["memory_gib"] = round(
+            os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1
+        )
+    except (ValueError, OSError, AttributeError):
+        info["memory_gib"] = None
+    info["available_gib"] = round(available_memory() / 2**30, 1)
+    try:
+        info["loadavg"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        info["loadavg"] = None
+    info["gpus"] = _gpus()
+    info["versions"] = _versions()
+    return info
+
+
+# -- helpers ----------------------------------------------------------------------
+def summarize(times: list[float]) -> dict:
+    """Median and spread of a list of seconds."""
+    return {
+        "times_s": [round(t, 6) for t in times],
+        "median_s": statistics.median(times),
+        "min_s": min(times),
+        "max_s": max(times),
+    }
+
+
+def find_mesh(name: str) -> Path:
+    """A mesh path, or a name looked up in the shared data folder (repository layout)."""
+    p = Path(name)
+    if p.exists():
+        return p
+    roots = [Path.cwd(), *Path(__file__).resolve().parents]
+    for root in roots:
+        for sub in SHARED_DATA_CANDIDATES:
+            q = root / sub / name
+            if q.exists():
+                return q
+    from .errors import NeusogaError
+
+    raise NeusogaError(f"mesh {name!r} not found (give a path; shared meshes live in shared/data)")
+
+
+def sample_cloud(mesh: str, n: int, seed: int = 0) -> tuple:
+    """(points, seconds) sampled from a mesh file; a built-in torus for ``mesh='torus:builtin'``."""
+    import trimesh
+
+    from .io import sample_mesh
+
+    t0 = time.perf_counter()
+    if mesh == "torus:builtin":
+        src = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35)
+    else:
+        src = find_mesh(mesh)
+    pts = sample_mesh(src, n, seed=seed)
+    return pts, time.perf_counter() - t0
+
+
+def make_backend(bid: str):
+    """A backend for a bench id (raises BackendUnavailable / ValueError)."""
+    from .backends import get_backend
+
+    if bid in ("numpy", "opencl"):
+        return get_backend(bid)
+    if bid.startswith("warp-"):
+        from .backends.warp_backend import WarpBackend
+
+        parts = bid.split("-")[1:]
+        if not parts or parts[0] not in ("cpu", "cuda"):
+            raise ValueError(f"unknown bench backend {bid!r}")
+        threads = int(parts[1]) if parts[0] == "cpu" and len(parts) > 1 else None
+        return WarpBackend(parts[0], threads=threads)
+    raise ValueError(f"unknown bench backend {bid!r}; use one of {', '.join(DEFAULT_BACKENDS)}")
+
+
+def _backend_request(bid: str) -> tuple[str, str | None]:
+    """(backend, device) for `reconstruct` from a bench id."""
+    if bid == "numpy":
+        return "numpy", None
+    if bid == "opencl":
+        return "opencl", None
+    if bid.startswith("warp-cuda"):
+        return "warp", "cuda"
+    return "warp", "cpu"
+
+
+# -- 1. backends -------------------------------------------------------------------
+def run_backends(
+    model,
+    backends: list[str],
+    grids: list[int],
+    *,
+    repeat: int = 3,
+    warmup: int = 1,
+    numpy_max: int = 128,
+    log=print,
+) -> tuple[list[dict], dict]:
+    """Time ``evaluate_grid`` per backend and grid size. Returns (rows, skipped)."""
+    import numpy as np
+
+    from .errors import BackendUnavailable
+    from .grid import GridSpec
+
+    bes, skipped = {}, {}
+    for bid in backends:
+        try:
+            bes[bid] = make_backend(bid)
+        except (BackendUnavailable, ImportError, ValueError) as exc:
+            skipped[bid] = str(exc).splitlines()[0]
+    rows = []
+    for g in grids:
+        ref_med = ref_out = None
+        grid = GridSpec.cube(g)
+        for bid, be in bes.items():
+            row = {"backend": bid, "label": be.label, "grid": g}
+            if bid == "numpy" and g > numpy_max:
+                row["status"] = f"skipped above {numpy_max}^3 (reference; --numpy-max)"
+                rows.append(row)
+                continue
+            t0 = time.perf_counter()
+            be.evaluate_grid(model, GridSpec.cube(8))  # prepare + compile / load kernels
+            row["setup_s"] = time.perf_counter() - t0
+            out = np.empty(grid.shape, np.float32)
+            out[...] = 0.0  # touch the pages outside the timed region
+            with PeakMemory() as mem:
+                for _ in range(warmup):
+                    be.evaluate_grid(model, grid, out=out)
+                times = []
+                for _ in range(repeat):
+                    t0 = time.perf_counter()
+                    be.evaluate_grid(model, grid, out=out)
+                    times.append(time.perf_counter() - t0)
+            row.update(
+                status="ok",
+                **summarize(times),
+                mvoxel_s=g**3 / statistics.median(times) / 1e6,
+                peak_rss_mib=mem.peak_mib,
+                delta_rss_mib=mem.delta_mib,
+                threads=getattr(be, "threads", None),
+            )
+            if bid == "numpy":
+                ref_med, ref_out = row["median_s"], out.copy()
+            elif ref_med is not None:
+                row["speedup_vs_numpy"] = ref_med / row["median_s"]
+                row["max_abs_diff_vs_numpy"] = float(np.max(np.abs(out - ref_out)))
+            rows.append(row)
+            log(
+                f"  field {g:5d}^3 {bid:12s} {row['median_s']:9.4f} s "
+                f"[{row['min_s']:.4f}-{row['max_s']:.4f}]  {row['mvoxel_s']:8.1f} Mvox/s"
+            )
+            del out
+    return rows, skipped
+
+
+def best_backend(rows: list[dict]) -> str | None:
+    """The fastest backend at the largest grid the backends ran (numpy only if alone)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok:
+        return None
+    non_ref = [r for r in ok if r["backend"] != "numpy"] or ok
+    g = max(r["grid"] for r in non_ref)
+    return min((r for r in non_ref if r["grid"] == g), key=lambda r: r["median_s"])["backend"]
+
+
+# -- 2. end to end -------------------------------------------------------------------
+def run_e2e(
+    points,
+    n_sample_s: float,
+    grid: int,
+    backend_id: str,
+    *,
+    repeat: int = 3,
+    warmup: int = 1,
+    workers: int | None = None,
+    max_memory: int | None = None,
+    mesh_method: str = "auto",
+    log=print,
+) -> dict:
+    """Points -> exported watertight mesh, stage by stage; the median over ``repeat`` runs."""
+    from .mesh import export_mesh, mesh_stats
+    from .pipeline import reconstruct
+
+    backend, device = _backend_request(backend_id)
+    runs = []
+    stats = None
+    with tempfile.TemporaryDirectory(prefix="neusoga-bench-") as tmp:
+        for i in range(warmup + repeat):
+            with PeakMemory() as mem:
+                t0 = time.perf_counter()
+                res = reconstruct(
+                    points,
+                    grid=grid,
+                    backend=backend,
+                    device=device,
+                    max_memory=max_memory,
+                    show_progress=False,
+                    workers=workers,
+                    mesh_method=mesh_method,
+                )
+                t1 = time.perf_counter()
+                export_mesh(res.mesh, Path(tmp) / "mesh.ply")
+                res.timings.add("export", time.perf_counter() - t1)
+                total = time.perf_counter() - t0
+            if i < warmup:
+                continue
+            runs.append(
+                {
+                    "total_s": total,
+                    "stages": dict(res.timings.stages),
+                    "worker": dict(res.timings.worker), "workers": res.timings.workers,
+                    "stage_peak_rss_mib": dict(res.timings.peak_rss_mib),
+                    "peak_rss_mib": mem.peak_mib,
+                    "delta_rss_mib": mem.delta_mib,
+                    "children_peak_rss_mib": mem.children_peak_mib,
+                }
+            )
+            if stats is None:
+                stats = mesh_stats(res.mesh)
+                stats["backend"] = res.backend
+            del res
+    stage_names = list(runs[0]["stages"])
+    stages = {k: summarize([r["stages"].get(k, 0.0) for r in runs]) for k in stage_names}
+    worker = {
+        k: statistics.median([r["worker"].get(k, 0.0) for r in runs]) for k in runs[0]["worker"]
+    }
+    row = {
+        "points": len(points),
+        "grid": grid,
+        "backend": backend_id,
+        "sample_s": n_sample_s,
+        **summarize([r["total_s"] for r in runs]),
+        "stages": stages,
+        "worker_s": worker,
+        "stage_peak_rss_mib": runs[-1]["stage_peak_rss_mib"],
+        "peak_rss_mib": max((r["peak_rss_mib"] or 0) for r in runs),
+        "delta_rss_mib": max((r["delta_rss_mib"] or 0) for r in runs),
+        "children_peak_rss_mib": runs[-1]["children_peak_rss_mib"],
+        "workers": [r["workers"] for r in runs],
+        "mesh": stats,
+    }
+    log(
+        f"  e2e {len(points):>9d} pts {grid:5d}^3 {stats['backend']:<12s} {row['median_s']:8.3f} s "
+        f"[{row['min_s']:.3f}-{row['max_s']:.3f}]  peak {row['peak_rss_mib']:.0f} MiB  "
+        f"watertight={stats['watertight']}"
+    )
+    return row
+
+
+# -- 3. Open3D Poisson --------------------------------------------------------------
+def open3d_status() -> str | None:
+    """None when Open3D imports, else the reason and the install hint."""
+    try:
+        import open3d  # noqa: F401
+    except ImportError as exc:
+        return (
+            f"Open3D not available ({exc}); pip install 'neusoga-warp[bench]' "
+            "(Open3D wheels exist for Python < 3.13)"
+        )
+    return None
+
+
+def run_open3d(
+    points,
+    depth: int,
+    *,
+    k_orient: int = 15,
+    knn: int = 30,
+    repeat: int = 3,
+    warmup: int = 0,
+    log=print,
+) -> dict:
+    """Open3D Poisson with its own normals: estimate + orient (k) + reconstruct (depth)."""
+    import numpy as np
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    runs, mesh_info = [], None
+    for i in range(warmup + repeat):
+        with PeakMemory() as mem:
+            t0 = time.perf_counter()
+            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points)))
+            pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=knn))
+            t1 = time.perf_counter()
+            pcd.orient_normals_consistent_tangent_plane(k_orient)
+            t2 = time.perf_counter()
+            mesh, _dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+                pcd, depth=depth
+            )
+            t3 = time.perf_counter()
+        if i < warmup:
+            continue
+        runs.append(
+            {
+                "estimate_normals": t1 - t0,
+                "orient_normals": t2 - t1,
+                "poisson": t3 - t2,
+                "total": t3 - t0,
+                "peak": mem.peak_mib,
+                "delta": mem.delta_mib,
+            }
+        )
+        if mesh_info is None:
+            mesh_info = {
+                "vertices": len(mesh.vertices),
+                "triangles": len(mesh.triangles),
+                "watertight": bool(mesh.is_watertight()),
+            }
+    row = {
+        "method": f"open3d-poisson-d{depth}",
+        "points": len(points),
+        "depth": depth,
+        "k_orient": k_orient,
+        "knn": knn,
+        **summarize([r["total"] for r in runs]),
+        "stages": {
+            k: summarize([r[k] for r in runs])
+            for k in ("estimate_normals", "orient_normals", "poisson")
+        },
+        "peak_rss_mib": max((r["peak"] or 0) for r in runs),
+        "delta_rss_mib": max((r["delta"] or 0) for r in runs),
+        "mesh": mesh_info,
+    }
+    log(
+        f"  open3d {len(points):>9d} pts depth {depth}: {row['median_s']:8.3f} s "
+        f"[{row['min_s']:.3f}-{row['max_s']:.3f}] (normals "
+        f"{row['stages']['estimate_normals']['median_s']:.2f} + orient "
+        f"{row['stages']['orient_normals']['median_s']:.2f} + poisson "
+        f"{row['stages']['poisson']['median_s']:.2f})  peak {row['peak_rss_mib']:.0f} MiB"
+    )
+    return row
+
+
+# -- suite ---------------------------------------------------------------------------
+@dataclass
+class BenchConfig:
+    mesh: str = "bunny.ply"
+    points: list[int] = field(default_factory=lambda: [100_000])
+    grids: list[int] = field(default_factory=lambda: [256])  # end to end
+    backends: list[str] = field(default_factory=lambda: list(DEFAULT_BACKENDS))
+    backend_grids: list[int] = field(default_factory=lambda: [64, 128, 256])
+    e2e_backend: str = "best"  # a bench id, or "best" (fastest in part 1) / "auto"
+    repeat: int = 3
+    warmup: int = 1
+    numpy_max: int = 128
+    workers: int | None = None
+    max_memory: int | None = None
+    mesh_method: str = "auto"
+    open3d: bool = True
+    poisson_depths: list[int] = field(default_factory=lambda: [8, 9])
+    o3d_k: int = 15
+    o3d_knn: int = 30
+    skip_backends: bool = False
+    skip_e2e: bool = False
+    seed: int = 0
+
+
+def run_suite(cfg: BenchConfig, log=print) -> dict:
+    """Run the three parts; returns the JSON-ready result."""
+    from .model import Params
+    from .pipeline import build_model
+
+    result = {
+        "schema": SCHEMA_VERSION,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "machine": machine_info(),
+        "config": cfg.__dict__.copy(),
+        "sampling": [],
+        "backends": [],
+        "backends_skipped": {},
+        "e2e": [],
+        "open3d": [],
+        "open3d_status": None,
+    }
+    clouds = {}
+    for n in sorted(set(cfg.points)):
+        pts, ts = sample_cloud(cfg.mesh, n, cfg.seed)
+        clouds[n] = (pts, ts)
+        result["sampling"].append({"points": n, "seconds": ts})
+        log(f"sampled {n} points from {cfg.mesh} in {ts:.2f} s")
+    e2e_bid = cfg.e2e_backend
+    if not cfg.skip_backends:
+        n0 = min(clouds)
+        model = build_model(clouds[n0][0], Params(), workers=cfg.workers)
+        log(f"backends (model from {n0} points):")
+        rows, skipped = run_backends(
+            model,
+            cfg.backends,
+            cfg.backend_grids,
+            repeat=cfg.repeat,
+            warmup=cfg.warmup,
+            numpy_max=cfg.numpy_max,
+            log=log,
+        )
+        result["backends"], result["backends_skipped"] = rows, skipped
+        for bid, why in skipped.items():
+            log(f"  (skipped {bid}: {why})")
+        if e2e_bid == "best":
+            e2e_bid = best_backend(rows) or "auto"
+    if e2e_bid in ("best", "auto"):
+        from .backends import get_backend
+
+        be = get_backend("auto")
+        e2e_bid = (
+            "numpy"
+            if be.name == "numpy"
+            else (
+                "opencl"
+                if be.name == "opencl"
+                else f"warp-{'cuda' if be.device.startswith('cuda') else 'cpu'}"
+            )
+        )
+    result["e2e_backend"] = e2e_bid
+    if not cfg.skip_e2e:
+        log(f"end to end ({e2e_bid}):")
+        for _n, (pts, ts) in sorted(clouds.items()):
+            for g in cfg.grids:
+                result["e2e"].append(
+                    run_e2e(
+                        pts,
+                        ts,
+                        g,
+                        e2e_bid,
+                        repeat=cfg.repeat,
+                        warmup=cfg.warmup,
+                        workers=cfg.workers,
+                        max_memory=cfg.max_memory,
+                        mesh_method=cfg.mesh_method,
+                        log=log,
+                    )
+                )
+    if cfg.open3d:
+        why = open3d_status()
+        result["open3d_status"] = why or "ok"
+        if why:
+            log(f"open3d: {why}")
+        else:
+            log("open3d Poisson (normals estimated and oriented, timed):")
+            for _n, (pts, _) in sorted(clouds.items()):
+                for d in cfg.poisson_depths:
+                    result["open3d"].append(
+                        run_open3d(
+                            pts,
+                            d,
+                            k_orient=cfg.o3d_k,
+                            knn=cfg.o3d_knn,
+                            repeat=cfg.repeat,
+                            warmup=0,
+                            log=log,
+                        )
+                    )
+    result["comparison"] = compare(result)
+    return result
+
+
+def compare(result: dict) -> list[dict]:
+    """NeuSOGA end to end vs Open3D Poisson on the same cloud: seconds and ratio."""
+    out = []
+    for e in result["e2e"]:
+        for o in result["open3d"]:
+            if o["points"] == e["points"]:
+                out.append(
+                    {
+                        "points": e["points"],
+                        "grid": e["grid"],
+                        "neusoga_s": e["median_s"],
+                        "open3d": o["method"],
+                        "open3d_s": o["median_s"],
+                        "speedup": o["median_s"] / e["median_s"],
+                    }
+                )
+    return out
+
+
+# -- output ----------------------------------------------------------------------------
+def _f(x, spec=".3f"):
+    return "-" if x is None else format(x, spec)
+
+
+def format_tables(result: dict) -> str:
+    m = result["machine"]
+    lines = [
+        f"machine: {m['cpu']}, {m['usable_cores']} cores, {m['memory_gib']} GiB "
+        f"(available {m['available_gib']}), load {m['loadavg']}, "
+        f"GPUs: {', '.join(g['name'] for g in m['gpus']) or 'none'}"
+    ]
+    if result["backends"]:
+        lines += [
+            "",
+            "field evaluation (evaluate_grid)",
+            f"{'grid':>6} {'backend':<12} {'median s':>10} {'spread s':>17} {'Mvox/s':>9} "
+            f"{'x numpy':>8} {'peak MiB':>9}",
+        ]
+        for r in result["backends"]:
+            if r.get("status") != "ok":
+                lines.append(f"{r['grid']:>5}^3 {r['backend']:<12} {r['status']}")
+                continue
+            lines.append(
+                f"{r['grid']:>5}^3 {r['backend']:<12} {r['median_s']:>10.4f} "
+                f"{r['min_s']:>8.4f}-{r['max_s']:<8.4f} {r['mvoxel_s']:>9.1f} "
+                f"{_f(r.get('speedup_vs_numpy'), '.1f'):>8} {_f(r['peak_rss_mib'], '.0f'):>9}"
+            )
+        for bid, why in result["backends_skipped"].items():
+            lines.append(f"  skipped {bid}: {why}")
+    for e in result["e2e"]:
+        lines += [
+            "",
+            f"end to end: {e['points']} points, {e['grid']}^3, {e['mesh']['backend']} "
+            f"-> {e['mesh']['faces']} faces, watertight={e['mesh']['watertight']}; "
+            f"sampling {e['sample_s']:.2f} s (not included)",
+            f"{'stage':<38}{'median s':>10}{'spread s':>18}{'peak MiB':>10}",
+        ]
+        for k, s in e["stages"].items():
+            pk = e["stage_peak_rss_mib"].get(k)
+            lines.append(
+                f"{k:<38}{s['median_s']:>10.3f} {s['min_s']:>8.3f}-{s['max_s']:<8.3f}"
+                f"{_f(pk, '.0f'):>10}"
+            )
+        lines.append(
+            f"{'total':<38}{e['median_s']:>10.3f} {e['min_s']:>8.3f}-{e['max_s']:<8.3f}"
+            f"{_f(e['peak_rss_mib'], '.0f'):>10}"
+        )
+        if e["worker_s"]:
+            lines.append(
+                "  inside the observation pool (s, summed over tasks): "
+                + ", ".join(f"{k} {v:.2f}" for k, v in e["worker_s"].items())
+            )
+    if result["open3d"]:
+        lines += [
+            "",
+            "Open3D Poisson (normals estimated + oriented, all timed)",
+            f"{'points':>9} {'depth':>5} {'median s':>10} {'spread s':>17} {'normals':>8} "
+            f"{'orient':>8} {'poisson':>8} {'peak MiB':>9} {'watertight':>10}",
+        ]
+        for o in result["open3d"]:
+            st = o["stages"]
+            lines.append(
+                f"{o['points']:>9} {o['depth']:>5} {o['median_s']:>10.3f} "
+                f"{o['min_s']:>8.3f}-{o['max_s']:<8.3f} "
+                f"{st['estimate_normals']['median_s']:>8.3f} "
+                f"{st['orient_normals']['median_s']:>8.3f} {st['poisson']['median_s']:>8.3f} "
+                f"{_f(o['peak_rss_mib'], '.0f'):>9} {o['mesh']['watertight']!s:>10}"
+            )
+    elif result.get("open3d_status") not in (None, "ok"):
+        lines += ["", f"Open3D: {result['open3d_status']}"]
+    if result["comparison"]:
+        lines += ["", "NeuSOGA end to end vs Open3D Poisson (same cloud, same run)"]
+        for c in result["comparison"]:
+            lines.append(
+                f"  {c['points']} points: NeuSOGA {c['grid']}^3 {c['neusoga_s']:.3f} s, "
+                f"{c['open3d']} {c['open3d_s']:.3f} s -> NeuSOGA x{c['speedup']:.2f} faster"
+                if c["speedup"] >= 1
+                else f"  {c['points']} points: NeuSOGA {c['grid']}^3 {c['neusoga_s']:.3f} s, "
+                f"{c['open3d']} {c['open3d_s']:.3f} s -> NeuSOGA x{1 / c['speedup']:.2f} slower"
+            )
+    return "\n".join(lines)
+
+
+def plot(result: dict, path) -> str | None:
+    """Write a PNG chart; returns None, or a one-line hint when matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return "--plot needs matplotlib: pip install 'neusoga-warp[bench]'"
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    ax = axes[0]
+    by = {}
+    for r in result["backends"]:
+        if r.get("status") == "ok":
+            by.setdefault(r["backend"], []).append((r["grid"], r["median_s"]))
+    for bid, pts in by.items():
+        g, t = zip(*sorted(pts), strict=True)
+        ax.plot(g, t, "o-", label=bid)
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="grid G (G^3 voxels)",
+        ylabel="seconds (median)",
+        title="field evaluation",
+    )
+    if by:
+        ax.legend()
+    ax = axes[1]
+    labels, bottoms = [], []
+    for i, e in enumerate(result["e2e"]):
+        labels.append(f"{e['points']:.0e} pts\n{e['grid']}^3")
+        b = 0.0
+        for k, s in e["stages"].items():
+            ax.bar(i, s["median_s"], bottom=b, label=k if i == 0 else None)
+            b += s["median_s"]
+        bottoms.append(b)
+    off = len(labels)
+    for j, o in enumerate(result["open3d"]):
+        b = 0.0
+        for k, s in o["stages"].items():
+            ax.bar(
+                off + j,
+                s["median_s"],
+                bottom=b,
+                hatch="//",
+                label=f"open3d {k}" if j == 0 else None,
+            )
+            b += s["median_s"]
+        labels.append(f"{o['points']:.0e} pts\nPoisson d{o['depth']}")
+    ax.set_xticks(range(len(labels)), labels, fontsize=7)
+    ax.set(ylabel="seconds (median)", title="end to end")
+    if labels:
+        ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return None
+
+
+# -- command line -------------------------------------------------------------------------
+def add_arguments(p) -> None:
+    p.add_argument(
+        "--mesh",
+        default="bunny.ply",
+        help="mesh to sample (path, a name in shared/data, or torus:builtin)",
+    )
+    p.add_argument("--points", type=int, nargs="+", default=[100_000], help="cloud sizes")
+    p.add_argument("--grids", type=int, nargs="+", default=[256], help="end-to-end grid sizes")
+    p.add_argument(
+        "--backends",
+        nargs="+",
+        default=list(DEFAULT_BACKENDS),
+        help="backend ids: numpy warp-cpu warp-cpu-N warp-cuda opencl",
+    )
+    p.add_argument(
+        "--backend-grids",
+        type=int,
+        nargs="+",
+        default=[64, 128, 256],
+        help="grid sizes of the backend comparison",
+    )
+    p.add_argument(
+        "--e2e-backend",
+        default="best",
+        help="backend id for the end-to-end run: best (fastest measured), auto, or an id",
+    )
+    p.add_argument("--repeat", type=int, default=3, help="timed runs per configuration")
+    p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
+    p.add_argument(
+        "--numpy-max", type=int, default=128, help="largest grid for the NumPy reference"
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="observation processes (default: cores)"
+    )
+    p.add_argument("--max-memory", default=None, help="chunking budget, e.g. 512M, 2G")
+    p.add_argument("--mesh-method", default="auto", choices=["auto", "skimage", "warp"])
+    p.add_argument("--no-open3d", dest="open3d", action="store_false", help="skip Open3D Poisson")
+    p.add_argument("--poisson-depths", type=int, nargs="+", default=[8, 9])
+    p.add_argument(
+        "--o3d-k", type=int, default=15, help="k of orient_normals_consistent_tangent_plane"
+    )
+    p.add_argument("--o3d-knn", type=int, default=30, help="neighbours of estimate_normals")
+    p.add_argument("--skip-backends", action="store_true", help="no backend comparison")
+    p.add_argument("--skip-e2e", action="store_true", help="no end-to-end runs")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--json",
+        dest="json_out",
+        default=None,
+        help="JSON output (default: neusoga-bench-<time>.json here)",
+    )
+    p.add_argument("--plot", default=None, help="also write a PNG chart here")
+    p.add_argument("--quiet", "-q", action="store_true", help="tables only, no progress lines")
+
+
+def config_from_args(args) -> BenchConfig:
+    from .grid import parse_memory
+
+    if args.repeat < 1 or args.warmup < 0:
+        from .errors import NeusogaError
+
+        raise NeusogaError("--repeat must be >= 1 and --warmup >= 0")
+    return BenchConfig(
+        mesh=args.mesh,
+        points=args.points,
+        grids=args.grids,
+        backends=args.backends,
+        backend_grids=args.backend_grids,
+        e2e_backend=args.e2e_backend,
+        repeat=args.repeat,
+        warmup=args.warmup,
+        numpy_max=args.numpy_max,
+        workers=args.workers,
+        max_memory=parse_memory(args.max_memory) if args.max_memory else None,
+        mesh_method=args.mesh_method,
+        open3d=args.open3d,
+        poisson_depths=args.poisson_depths,
+        o3d_k=args.o3d_k,
+        o3d_knn=args.o3d_knn,
+        skip_backends=args.skip_backends,
+        skip_e2e=args.skip_e2e,
+        seed=args.seed,
+    )
+
+
+def main_from_args(args) -> int:
+    from .io import atomic_write_text
+
+    cfg = config_from_args(args)
+
+    def log(msg):
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    result = run_suite(cfg, log=log)
+    print(format_tables(result))
+    out = Path(args.json_out or f"neusoga-bench-{time.strftime('%Y%m%d-%H%M%S')}.json")
+    atomic_write_text(out, json.dumps(result, indent=1, default=float))
+    print(f"wrote {out}")
+    if args.plot:
+        hint = plot(result, args.plot)
+        print(hint if hint else f"wrote {args.plot}")
+    return 0
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="neusoga bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_arguments(ap)
+    from .errors import NeusogaError
+
+    try:
+        return main_from_args(ap.parse_args(argv))
+    except NeusogaError as exc:
+        print(f"neusoga bench: error: {exc}", file=sys.stderr)
+        return 2

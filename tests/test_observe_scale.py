@@ -1,0 +1,67 @@
+"""Observation at scale: vectorized simplification and the worker pool change nothing."""
+
+import numpy as np
+import pytest
+from skimage.measure import approximate_polygon as sk_approximate_polygon
+from skimage.measure import find_contours
+from synthetic import SHAPES
+
+from neusoga_warp.observe import rasterize, solidify
+from neusoga_warp.observe.raster import pixel_index, raster_counts
+from neusoga_warp.observe.simplify import approximate_polygon, approximate_polygons
+from neusoga_warp.pipeline import build_model
+
+
+def _contours():
+    rng = np.random.default_rng(1234)
+    out = []
+    for _ in range(12):
+        img = rng.random((48, 48)) > 0.45
+        out += find_contours(np.pad(img, 1).astype(float), 0.5)
+    pts = rng.normal(size=(4000, 2)) * 0.3
+    sol = solidify(rasterize(np.clip(pts, -0.99, 0.99), 128)).mask
+    out += find_contours(np.pad(sol, 1).astype(float), 0.5)
+    t = np.linspace(0, 2 * np.pi, 400)
+    out.append(np.stack([np.cos(t) * 30 + 0.1 * np.sin(7 * t), np.sin(t) * 20], axis=1))
+    out.append(np.zeros((2, 2)))
+    out.append(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]))
+    return out
+
+
+@pytest.mark.parametrize("tol", [0.0, 0.1, 0.5, 1.0, 3.0])
+def test_simplify_bit_identical_to_skimage(tol):
+    conts = _contours()
+    batched = approximate_polygons(conts, tol)
+    for c, b in zip(conts, batched, strict=True):
+        ref = sk_approximate_polygon(c, tol)
+        np.testing.assert_array_equal(approximate_polygon(c, tol), ref)
+        np.testing.assert_array_equal(b, ref)
+
+
+def test_raster_counts_matches_rasterize():
+    rng = np.random.default_rng(1234)
+    uv = rng.uniform(-1, 1, size=(5000, 2))
+    R = 64
+    pix = pixel_index(uv[:, 0], R) * R + pixel_index(uv[:, 1], R)
+    np.testing.assert_array_equal(raster_counts(pix, R) >= 2, rasterize(uv, R, min_count=2))
+
+
+def _rings(model):
+    out = [r for sh in model.views for r in sh.rings]
+    for st in model.stacks:
+        for sh in st.sheets:
+            out += list(sh.rings)
+    return out
+
+
+def test_workers_bit_identical():
+    rng = np.random.default_rng(1234)
+    pts, _ = SHAPES["torus"](6000, rng)
+    serial = build_model(pts, workers=1)
+    pooled = build_model(pts, workers=2)
+    a, b = _rings(serial), _rings(pooled)
+    assert len(a) == len(b) > 10
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert serial.metadata["closing_radius_px"] == pooled.metadata["closing_radius_px"]
+    assert serial.metadata["slice_point_counts"] == pooled.metadata["slice_point_counts"]
