@@ -40,38 +40,10 @@ REPO = HERE.parent
 DATA = REPO.parent / "shared" / "data"
 FIXTURE_MODEL = REPO / "tests" / "fixtures" / "model_synthetic.json"
 
+from neusoga_warp.memstat import peak_rss_mib, reset_peak_rss, rss_mib, status_kib  # noqa: E402
+
 
 # -- memory ----------------------------------------------------------------------
-def _status_kib(field: str) -> int | None:
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith(field + ":"):
-                    return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-def reset_peak_rss() -> bool:
-    """Reset VmHWM to the current RSS (Linux >= 4.0); False where unsupported."""
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def peak_rss_mib() -> float | None:
-    kib = _status_kib("VmHWM")
-    if kib is None:
-        import resource
-
-        kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return kib / 1024.0
-
-
 class RssSampler:
     """Peak anonymous / file-backed RSS seen by a background thread (memmap pages are file RSS)."""
 
@@ -86,7 +58,7 @@ class RssSampler:
 
     def _run(self):
         while not self._stop.is_set():
-            a, f = _status_kib("RssAnon"), _status_kib("RssFile")
+            a, f = status_kib("RssAnon"), status_kib("RssFile")
             if a is not None:
                 self.peak_anon = max(self.peak_anon, a / 1024.0)
             if f is not None:
@@ -100,11 +72,6 @@ class RssSampler:
     def __exit__(self, *exc):
         self._stop.set()
         self._thread.join()
-
-
-def rss_mib() -> float | None:
-    kib = _status_kib("VmRSS")
-    return None if kib is None else kib / 1024.0
 
 
 # -- backends ----------------------------------------------------------------------
@@ -209,7 +176,7 @@ def run_memmap(backend, bid, model_entry, g, consensus, folder):
         out = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=grid.shape)
         reset_peak_rss()
         base = rss_mib()
-        base_anon = (_status_kib("RssAnon") or 0) / 1024.0
+        base_anon = (status_kib("RssAnon") or 0) / 1024.0
         with RssSampler() as sampler:
             t0 = time.perf_counter()
             backend.evaluate_grid(model, grid, consensus=consensus, out=out)

@@ -42,6 +42,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .memstat import reset_peak_rss, rss_mib, status_kib
+
 SCHEMA_VERSION = 1
 #: bench backend ids: numpy | warp-cpu | warp-cpu-N (N threads) | warp-cuda | opencl
 DEFAULT_BACKENDS = ("numpy", "warp-cpu-1", "warp-cpu", "opencl", "warp-cuda")
@@ -49,39 +51,6 @@ SHARED_DATA_CANDIDATES = ("shared/data", "../shared/data", "../../shared/data")
 
 
 # -- memory ----------------------------------------------------------------------
-def _status_kib(key: str) -> int | None:
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith(key + ":"):
-                    return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-def rss_mib() -> float | None:
-    kib = _status_kib("VmRSS")
-    if kib is None:
-        try:
-            import psutil
-
-            return psutil.Process().memory_info().rss / 2**20
-        except ImportError:
-            return None
-    return kib / 1024.0
-
-
-def _reset_hwm() -> bool:
-    """Reset VmHWM to the current RSS (Linux >= 4.0); False where unsupported."""
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return _status_kib("VmHWM") is not None
-    except OSError:
-        return False
-
-
 class PeakMemory:
     """Peak resident memory of a region: ``with PeakMemory() as m: ...; m.peak_mib, m.delta_mib``.
 
@@ -100,7 +69,7 @@ class PeakMemory:
 
     def __enter__(self):
         self.base_mib = rss_mib()
-        if _reset_hwm():
+        if reset_peak_rss():
             self.method = "VmHWM"
         elif self.base_mib is not None:
             self.method = "sampling"
@@ -117,7 +86,7 @@ class PeakMemory:
 
     def __exit__(self, *exc):
         if self.method == "VmHWM":
-            self.peak_mib = _status_kib("VmHWM") / 1024.0
+            self.peak_mib = status_kib("VmHWM") / 1024.0
         elif self.method == "sampling":
             self._stop.set()
             self._thread.join()

@@ -152,3 +152,25 @@ class Backend(abc.ABC):
             extra["field"] = out
             return extra
         return out
+
+
+class KernelCSG:
+    """CSG entry points of a kernel backend, all through one ``_csg(op, a, *arrays)``.
+
+    ``op``: 0 = S_abs(d), 1 = softMin(A, B), 2 = softMax(A, B),
+    3 = softMedian(A, B, C); the kernels use the same codes.
+    """
+
+    def _csg(self, op: int, a: float, *arrays): ...
+
+    def s_abs(self, d, a):
+        return self._csg(0, a, d)
+
+    def soft_min(self, A, B, a):
+        return self._csg(1, a, A, B)
+
+    def soft_max(self, A, B, a):
+        return self._csg(2, a, A, B)
+
+    def soft_median(self, A, B, C, a):
+        return self._csg(3, a, A, B, C)

@@ -58,7 +58,7 @@ from ..packed import DEFAULT_BIN_LO, PackedModel, pack_model, pack_sheets
 from ..reference.consensus import CONSENSUS_CODES
 from ..reference.psps import PLANE_AXES, check_tau
 from ..reference.transition import check_order
-from .base import Backend
+from .base import Backend, KernelCSG
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
 BASE_OPTIONS = ("-cl-std=CL1.2",)
@@ -297,7 +297,7 @@ def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
     return raw[off:off + n * dtype.itemsize].view(dtype).reshape(shape)
 
 
-class OpenCLBackend(Backend):
+class OpenCLBackend(KernelCSG, Backend):
     """NeuSOGA fields on an OpenCL device (float32)."""
 
     name = "opencl"
@@ -455,18 +455,6 @@ class OpenCLBackend(Backend):
         out = self._elementwise("k_csg", count, *(self._buf(f) for f in flat), np.int32(count),
                                 np.float32(a), np.int32(op))
         return self._read(out, shape)
-
-    def s_abs(self, d, a):
-        return self._csg(0, a, d)
-
-    def soft_min(self, A, B, a):
-        return self._csg(1, a, A, B)
-
-    def soft_max(self, A, B, a):
-        return self._csg(2, a, A, B)
-
-    def soft_median(self, A, B, C, a):
-        return self._csg(3, a, A, B, C)
 
     def sheet_field(self, sheet: Sheet, uv, *, delta, n):
         n = check_order(n)

@@ -42,7 +42,7 @@ from ..packed import PackedModel, pack_model, pack_sheets
 from ..reference.consensus import CONSENSUS_CODES
 from ..reference.psps import check_tau
 from ..reference.transition import check_order
-from .base import PART_NAMES, Backend
+from .base import PART_NAMES, Backend, KernelCSG
 
 log = logging.getLogger("neusoga_warp")
 
@@ -204,7 +204,7 @@ class _Prepared:
     keep: list = field(default_factory=list)  # device arrays kept alive
 
 
-class WarpBackend(Backend):
+class WarpBackend(KernelCSG, Backend):
     """Float32 Warp kernels; ``device`` is ``cpu``, ``cuda``, ``cuda:N`` or ``auto``.
 
     Parameters
@@ -430,18 +430,6 @@ class WarpBackend(Backend):
         self._launch(self.kernels.csg_kernel, out.shape[0],
                      lambda _o: [op, devs[0], devs[1], devs[2], float(a)], [out])
         return self._host(host, out).reshape(shape)
-
-    def s_abs(self, d, a):
-        return self._csg(0, a, d)
-
-    def soft_min(self, A, B, a):
-        return self._csg(1, a, A, B)
-
-    def soft_max(self, A, B, a):
-        return self._csg(2, a, A, B)
-
-    def soft_median(self, A, B, C, a):
-        return self._csg(3, a, A, B, C)
 
     def sheet_field(self, sheet: Sheet, uv, *, delta, n):
         n = check_order(n)
