@@ -169,7 +169,8 @@ def run_ours(points, grid, params, backend):
         t0 = time.perf_counter()
         F = ref.consensus(views, vols, mode, model.params.eps)
         try:
-            mesh, err = mesh_from_field(F, g, model.center, model.scale), None
+            mesh, err = mesh_from_field(F, g, model.center, model.scale,
+                                        rotation=model.rotation), None
             if len(mesh.faces) == 0:
                 mesh, err = None, "empty mesh"
         except NeusogaError as exc:

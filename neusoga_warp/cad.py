@@ -8,6 +8,11 @@ drawing's (X, Y); the slice position (world coordinate along the axis) is
 recorded beside them.  The B-spline export is 3D: a slice ring lies in its
 slice plane, a view ring in the plane through the model centre.
 
+A model built with ``Params(frame="pca")`` has its planes along its
+principal axes: its 2D exports, slice positions and ``plane_coord`` are in
+*frame* coordinates (``p @ model.rotation.T``, see `Model`), and the 3D
+B-spline points (`SheetRef.rings3d`) are mapped back to world coordinates.
+
 SVG.  One ``<g>`` per sheet (an Inkscape layer), holding one ``<path>``
 whose sub-paths are the sheet's rings, ``fill-rule="evenodd"`` so holes
 show.  SVG's y axis points down, so each group carries
@@ -84,6 +89,7 @@ class SheetRef:
                 f"{self.position:.9g} ({self.plane[0]}, {self.plane[1]})"
             )
         self.rings = world_rings(model, axis, sheet)
+        self._model = model
 
     def rings3d(self) -> list[np.ndarray]:
         """(m, 3) world points of each ring in its 3D plane (views: through the centre)."""
@@ -93,12 +99,12 @@ class SheetRef:
             p = np.empty((len(r), 3))
             p[:, ua], p[:, va] = r[:, 0], r[:, 1]
             p[:, self.axis] = self.plane_coord
-            out.append(p)
+            out.append(self._model.from_frame(p))
         return out
 
 
 def world_rings(model: Model, axis: int, sheet: Sheet) -> list[np.ndarray]:
-    """The sheet's rings as (m, 2) in-plane world coordinates."""
+    """The sheet's rings as (m, 2) in-plane world (for frame="pca": frame) coordinates."""
     c = model.center[list(PLANE_AXES[axis])]
     return [c + model.scale * r for r in sheet.rings]
 

@@ -32,7 +32,11 @@ PARAM_HELP = {
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",
     "open_radius_cap": "sparse rings that never filled may close up to this radius, pixels (0: off)",
+    "frame": "slicing frame: axes (the world axes) or pca (the cloud's principal axes, "
+             "for objects not aligned with the axes; the mesh is mapped back to world)",
 }
+#: choices of the str parameters that have a fixed set of values
+PARAM_CHOICES = {"frame": ["axes", "pca"]}
 
 
 def _log(args, msg: str) -> None:
@@ -62,6 +66,7 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
         typ = type(default) if default is not None else int
         g.add_argument(
             f"--{f.name.replace('_', '-')}", dest=f.name, type=typ, default=default,
+            choices=PARAM_CHOICES.get(f.name),
             help=f"{PARAM_HELP.get(f.name, '')} (default: {'adaptive' if default is None else default})",
         )
 
@@ -167,7 +172,7 @@ def cmd_evaluate(args) -> int:
     vol = be.evaluate_grid(model, grid, max_memory=_memory(args), progress=prog)
     prog.close()
     t_field = time.perf_counter() - t0
-    mesh = mesh_from_field(vol, grid, model.center, model.scale)
+    mesh = mesh_from_field(vol, grid, model.center, model.scale, rotation=model.rotation)
     export_mesh(mesh, out)
     st = mesh_stats(mesh)
     _log(args, f"wrote {out}: {st['faces']} faces, watertight={st['watertight']} "

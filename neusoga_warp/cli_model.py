@@ -56,7 +56,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "export",
         help="export sections and views to SVG, DXF, B-splines",
-        description="World coordinates. --svg DIR writes one file per view "
+        description="World coordinates (a frame=pca model: 2D drawings in its principal-axes "
+        "frame, B-splines in world). --svg DIR writes one file per view "
         "and per axis; --svg FILE.svg one layered file.",
     )
     p.add_argument("model")

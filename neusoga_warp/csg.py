@@ -4,8 +4,10 @@ Both models are evaluated on one grid in *world* coordinates that covers
 both models' support boxes (`neusoga_warp.summary.model_bounds` with
 ``margin=True``: outside it a model's field is below 0.5 for sure), with
 ``G`` cells on the longest side and cubic cells.  Each model sees that grid
-in its own normalized coordinates (the model transform is a uniform scale
-plus a translation, so a world grid is a grid there too).  Then
+in its own normalized coordinates (an axis-frame model's transform is a
+uniform scale plus a translation, so a world grid is a grid there too; a
+model with a rotation, ``Params.frame="pca"``, is evaluated at the grid's
+points mapped by `Model.to_normalized`, slab by slab).  Then
 
     union        = softMax(A, B, eps)
     intersection = softMin(A, B, eps)
@@ -31,7 +33,7 @@ from .io import atomic_path, atomic_write_text
 from .model import Model
 from .summary import model_bounds
 
-__all__ = ["CSG_OPS", "CsgResult", "combine", "csg", "csg_grid", "model_grid"]
+__all__ = ["CSG_OPS", "CsgResult", "combine", "csg", "csg_grid", "model_field", "model_grid"]
 
 CSG_OPS = ("union", "intersection", "difference")
 #: cells of margin added around the union of the support boxes
@@ -76,8 +78,9 @@ def csg_grid(models, resolution: int) -> GridSpec:
         b = model_bounds(m, margin=True)
         if b is None:
             continue
-        los.append(m.to_world(b[0]))
-        his.append(m.to_world(b[1]))
+        lo_w, hi_w = m.world_box(b[0], b[1])
+        los.append(lo_w)
+        his.append(hi_w)
     if not los:
         raise NeusogaError("both models are empty: nothing to combine")
     lo, hi = np.min(los, axis=0), np.max(his, axis=0)
@@ -91,10 +94,33 @@ def csg_grid(models, resolution: int) -> GridSpec:
 
 
 def model_grid(model: Model, world: GridSpec) -> GridSpec:
-    """The world grid expressed in a model's normalized coordinates."""
+    """The world grid expressed in a model's normalized coordinates (axis-frame models only)."""
+    if model.rotated:
+        raise NeusogaError("a rotated (frame='pca') model sees a world grid as a rotated "
+                           "grid; evaluate its points instead (see model_field)")
     o = model.to_normalized(np.asarray(world.origin))
     s = np.asarray(world.spacing) / model.scale
     return GridSpec(tuple(o), tuple(s), world.shape)
+
+
+def model_field(be, model: Model, world: GridSpec, *, max_memory: int | None = None) -> np.ndarray:
+    """A model's field on a world grid, float32 [x, y, z].
+
+    Axis-frame models: ``evaluate_grid`` on `model_grid`.  Rotated models:
+    the grid's sample points, x-slab by x-slab, mapped to normalized
+    coordinates and evaluated with ``evaluate_points``.
+    """
+    if not model.rotated:
+        return be.evaluate_grid(model, model_grid(model, world), max_memory=max_memory)
+    out = np.empty(world.shape, dtype=np.float32)
+    plane = world.shape[1] * world.shape[2]
+    rows = max(1, (16 << 20) // (8 * 3 * max(plane, 1)))
+    for i0 in range(0, world.shape[0], rows):
+        i1 = min(world.shape[0], i0 + rows)
+        sub = world.slab(i0, i1)
+        f = be.evaluate_points(model, model.to_normalized(sub.points()))
+        out[i0:i1] = np.asarray(f, dtype=np.float32).reshape(sub.shape)
+    return out
 
 
 def csg(
@@ -138,8 +164,8 @@ def csg(
         out = np.empty(grid.shape, dtype=np.float32)
     elif out.shape != grid.shape or out.dtype != np.float32:
         raise NeusogaError(f"output array must be float32 of shape {grid.shape}")
-    fa = be.evaluate_grid(model_a, model_grid(model_a, grid), max_memory=max_memory)
-    fb = be.evaluate_grid(model_b, model_grid(model_b, grid), max_memory=max_memory)
+    fa = model_field(be, model_a, grid, max_memory=max_memory)
+    fb = model_field(be, model_b, grid, max_memory=max_memory)
     rows = max(1, (32 << 20) // (8 * 6 * grid.shape[1] * grid.shape[2]))
     for i0 in range(0, grid.shape[0], rows):
         i1 = min(grid.shape[0], i0 + rows)

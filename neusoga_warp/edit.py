@@ -11,7 +11,9 @@ coordinates, e.g. (y, z) for a side view or an x slice) or
 ``"normalized"`` (the model's own coordinates).  Since the model transform
 is a uniform scale plus a translation, a world affine map ``x -> A x + t``
 is the normalized map ``q -> A q + (A c + t - c) / s`` with ``c`` the
-in-plane centre and ``s`` the scale.
+in-plane centre and ``s`` the scale.  For a model built with
+``Params(frame="pca")`` "world" means the model frame (``p @ rotation.T``,
+see `Model`): its planes are along the principal axes, not the world's.
 
 Orientation.  A map with negative determinant (a mirror) reverses every
 ring it maps so outer rings stay counter-clockwise and holes clockwise

@@ -146,6 +146,9 @@ def explain_point(model: Model, point, *, consensus: str | None = None) -> dict:
     Parameters
     ----------
     point : (3,) float, world coordinates
+        (mapped by `Model.to_normalized`; the slice ``position`` values are
+        coordinates along the model's frame axes, world axes unless the
+        model was built with ``frame="pca"``)
     consensus : str, optional
         Overrides ``model.params.consensus``.
     """

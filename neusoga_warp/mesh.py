@@ -43,15 +43,20 @@ MC_BYTES_PER_VOXEL = {"skimage": 12, "warp": 64}
 
 def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
                     level: float = 0.5, method: str = "auto", device: str | None = None,
-                    max_memory: int | None = None):
-    """Triangle mesh of ``{F > level}`` in world coordinates ``center + scale * q``.
+                    max_memory: int | None = None, rotation=None):
+    """Triangle mesh of ``{F > level}`` in world coordinates ``(center + scale * q) @ rotation``.
 
     The volume is padded with one layer of 0 so the surface closes at the
-    grid boundary; faces are oriented outward (positive volume).
+    grid boundary; faces are oriented outward (positive volume).  Pass a
+    model's ``center, scale, rotation=model.rotation`` (`Model` defines the
+    map); ``rotation`` None or the identity gives ``center + scale * q``
+    exactly, with no matrix product.
 
     Parameters
     ----------
     volume : (nx, ny, nz) float, C order [x, y, z], samples of ``grid``
+    rotation : (3, 3) float, optional
+        Rows: the model frame's axes in world coordinates (``Model.rotation``).
     method : {"auto", "skimage", "warp"}
         ``auto``: Warp on a CUDA ``device``, scikit-image otherwise.
     device : str, optional
@@ -84,6 +89,12 @@ def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
     sp = np.asarray(grid.spacing)
     q = verts * sp + (np.asarray(grid.origin) - 0.5 * sp)
     world = np.asarray(center, dtype=np.float64) + float(scale) * q
+    if rotation is not None:
+        rot = np.asarray(rotation, dtype=np.float64)
+        if rot.shape != (3, 3):
+            raise NeusogaError(f"rotation must be a 3x3 matrix, got shape {rot.shape}")
+        if not np.array_equal(rot, np.eye(3)):
+            world = world @ rot  # a rotation keeps the orientation: no face flip
     mesh = trimesh.Trimesh(vertices=world, faces=faces, process=False)
     if mesh.volume < 0:
         mesh.invert()

@@ -1,8 +1,10 @@
 """The symbolic model: rings, sheets, stacks, parameters, and its JSON file.
 
 Everything here is plain data.  A model lives in *normalized* coordinates
-``q = (p - center) / scale`` inside the domain ``[-1, 1]^3`` (SPEC 6.1);
-``to_world`` / ``to_normalized`` map between the two.
+``q = (rotation @ p - center) / scale`` inside the domain ``[-1, 1]^3``
+(SPEC 6.1); ``to_world`` / ``to_normalized`` map between the two.  The
+rotation is the identity unless the model was built with
+``Params(frame="pca")`` (see `Model`).
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ FORMAT_NAME = "neusoga-model"
 FORMAT_VERSION = 1
 VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
 AXIS_NAMES = ("x", "y", "z")
+FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
 
 __all__ = [
     "AXIS_NAMES",
     "FORMAT_VERSION",
+    "FRAMES",
     "PLANE_AXES",
     "VIEW_NAMES",
     "Model",
@@ -57,6 +61,7 @@ class Params:
     radius_cap: int = 12  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
     open_radius_cap: int = 24  # sparse rings that never filled may close up to this radius, px
+    frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
 
     @property
     def pixel(self) -> float:
@@ -111,11 +116,27 @@ class Params:
                 and 0 <= self.open_radius_cap <= 256,
                 f"open_radius_cap must be an integer in 0..256, got {self.open_radius_cap}",
             ),
+            (
+                isinstance(self.frame, str) and self.frame in FRAMES,
+                f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}",
+            ),
         ]
         for ok, msg in checks:
             if not ok:
                 raise NeusogaError(msg)
         return self
+
+    def to_dict(self) -> dict:
+        """The parameters as written to a model file.
+
+        ``frame`` is left out while it is the default ``"axes"``: files of
+        axis-frame models stay byte-identical to those written before the key
+        existed, and a file without it loads as ``"axes"``.
+        """
+        d = asdict(self)
+        if d.get("frame") == "axes":
+            del d["frame"]
+        return d
 
 
 def _finite(x) -> bool:
@@ -190,8 +211,24 @@ class Stack:
 class Model:
     """The whole symbolic model.
 
-    center : (3,) float, scale : float
-        World point p = center + scale * q for a normalized point q.
+    center : (3,) float, scale : float, rotation : (3, 3) float
+        The map between a world point ``p`` and a normalized point ``q``
+        (row vectors, as the code writes it)::
+
+            f = p @ rotation.T          # model-frame coordinates of p
+            q = (f - center) / scale    # normalized (SPEC 6.1 applied to f)
+            p = (center + scale * q) @ rotation
+
+        i.e. with column vectors ``q = (R p - c) / s`` and
+        ``p = R^T (c + s q)``.  The rows of ``rotation`` are the frame's axes
+        in world coordinates and ``center`` is in *frame* coordinates.  With
+        the default identity rotation (``Params.frame == "axes"``) this is
+        SPEC 6.1's ``q = (p - c) / s``, computed without any matrix product.
+        ``world_transform()`` gives the same map as a 4x4 affine matrix.
+        Everything that reads ``center[a] + scale * w`` as "the coordinate
+        along axis a" (slice positions in `summary`, `explain`, `cad`, world
+        rings in `edit`) is in frame coordinates, which are world coordinates
+        only for the identity rotation.
     views : 3 Sheets, the views along x, y, z (side, front, top)
     stacks : 3 Stacks, along x, y, z
     """
@@ -202,10 +239,18 @@ class Model:
     views: list[Sheet]
     stacks: list[Stack]
     metadata: dict = field(default_factory=dict)
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     def __post_init__(self):
         self.center = np.asarray(self.center, dtype=np.float64).reshape(3)
         self.scale = float(self.scale)
+        rot = np.asarray(self.rotation if self.rotation is not None else np.eye(3),
+                         dtype=np.float64)
+        if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
+            raise NeusogaError(f"model rotation must be a finite 3x3 matrix, got shape {rot.shape}")
+        if not (np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) and np.linalg.det(rot) > 0):
+            raise NeusogaError("model rotation must be a proper rotation (orthonormal, det +1)")
+        self.rotation = rot.copy()
         if len(self.views) != 3 or len(self.stacks) != 3:
             raise NeusogaError("a model needs exactly 3 views and 3 stacks")
         for a, st in enumerate(self.stacks):
@@ -214,11 +259,48 @@ class Model:
         if not (np.all(np.isfinite(self.center)) and _finite_pos(self.scale)):
             raise NeusogaError("model transform must be finite with scale > 0")
 
+    @property
+    def rotated(self) -> bool:
+        """True when the model frame is not the world axes (rotation != identity)."""
+        return not np.array_equal(self.rotation, np.eye(3))
+
+    def to_frame(self, points) -> np.ndarray:
+        """World points -> model-frame coordinates ``p @ rotation.T`` (no centring or scaling)."""
+        p = np.asarray(points, dtype=np.float64)
+        return p @ self.rotation.T if self.rotated else p
+
+    def from_frame(self, f) -> np.ndarray:
+        """Model-frame coordinates -> world points ``f @ rotation``."""
+        f = np.asarray(f, dtype=np.float64)
+        return f @ self.rotation if self.rotated else f
+
     def to_normalized(self, points) -> np.ndarray:
-        return (np.asarray(points, dtype=np.float64) - self.center) / self.scale
+        return (self.to_frame(points) - self.center) / self.scale
 
     def to_world(self, q) -> np.ndarray:
-        return self.center + self.scale * np.asarray(q, dtype=np.float64)
+        return self.from_frame(self.center + self.scale * np.asarray(q, dtype=np.float64))
+
+    def world_transform(self) -> np.ndarray:
+        """(4, 4) affine matrix ``M`` with ``[p, 1] = M @ [q, 1]`` (normalized -> world).
+
+        ``M = [[s R^T, R^T c], [0, 1]]``; its inverse maps world to normalized.
+        """
+        M = np.eye(4)
+        M[:3, :3] = self.scale * self.rotation.T
+        M[:3, 3] = self.rotation.T @ self.center
+        return M
+
+    def world_box(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+        """World axis-aligned bounds of the normalized box ``[lo, hi]`` (its 8 corners mapped).
+
+        For the identity rotation: ``(to_world(lo), to_world(hi))`` exactly.
+        """
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        if not self.rotated:
+            return self.to_world(lo), self.to_world(hi)
+        idx = np.array([[i >> k & 1 for k in range(3)] for i in range(8)], dtype=bool)
+        corners = self.to_world(np.where(idx, hi, lo))
+        return corners.min(axis=0), corners.max(axis=0)
 
     def all_sheets(self):
         """Yield (kind, axis, index, sheet): kind is 'view' or 'slice'."""
@@ -233,8 +315,8 @@ class Model:
         return {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
-            "transform": {"center": self.center.tolist(), "scale": self.scale},
-            "params": asdict(self.params),
+            "transform": self._transform_dict(),
+            "params": self.params.to_dict(),
             "views": [
                 {"axis": a, "name": VIEW_NAMES[a], "rings": _rings_out(s)}
                 for a, s in enumerate(self.views)
@@ -251,6 +333,14 @@ class Model:
             ],
             "metadata": self.metadata,
         }
+
+    def _transform_dict(self) -> dict:
+        # "rotation" only when it is not the identity: files of axis-frame
+        # models keep exactly the form they had before the key existed
+        tr = {"center": self.center.tolist(), "scale": self.scale}
+        if self.rotated:
+            tr["rotation"] = self.rotation.tolist()
+        return tr
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "model") -> Model:
@@ -282,9 +372,11 @@ class Model:
                 for s in sorted(d["stacks"], key=lambda s: s["axis"])
             ]
             tr = d["transform"]
+            rot = tr.get("rotation")  # optional (absent: identity, older files)
             model = cls(
                 center=np.asarray(tr["center"], dtype=np.float64),
                 scale=float(tr["scale"]),
+                rotation=np.eye(3) if rot is None else np.asarray(rot, dtype=np.float64),
                 params=params,
                 views=views,
                 stacks=stacks,

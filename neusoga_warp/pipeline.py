@@ -18,8 +18,9 @@ from . import __version__
 from .errors import NeusogaError
 from .grid import GridSpec
 from .io import validate_points
+from .memstat import peak_rss_mib
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
-from .observe import mask_to_rings, normalize, rasterize, slab_layout, solidify
+from .observe import mask_to_rings, normalize, pca_frame, rasterize, slab_layout, solidify
 from .observe.raster import pixel_index, raster_counts
 from .progress import NullProgress, Progress
 
@@ -63,23 +64,6 @@ class Timings:
             for k, v in self.worker.items():
                 lines.append(f"  {k:<34}{v:>10.3f}")
         return "\n".join(lines)
-
-
-def peak_rss_mib() -> float | None:
-    """Resident-memory high-water mark of this process, MiB (None where unknown)."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    try:
-        import resource
-
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    except (ImportError, OSError):
-        return None
 
 
 class _timer:
@@ -245,7 +229,13 @@ def build_model(
     points = validate_points(points)
     workers = default_workers() if workers is None else max(1, int(workers))
     with _timer(timings, "normalize"):
-        q, c, s = normalize(points)
+        if params.frame == "pca":
+            # principal axes first, then SPEC 6.1 in that frame (Model: q = (R p - c) / s)
+            rotation = pca_frame(points)
+            q, c, s = normalize(points @ rotation.T)
+        else:
+            rotation = np.eye(3)
+            q, c, s = normalize(points)
     R = params.raster
     progress = progress or NullProgress()
     tasks, stage_of, counts = [], [], [[], [], []]
@@ -308,7 +298,8 @@ def build_model(
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
-    return Model(center=c, scale=s, params=params, views=views, stacks=stacks, metadata=meta)
+    return Model(center=c, scale=s, params=params, views=views, stacks=stacks, metadata=meta,
+                 rotation=rotation)
 
 
 def _crop_task(mask: np.ndarray, params: Params):
@@ -376,7 +367,8 @@ def reconstruct(
     with _timer(timings, "marching cubes"):
         mesh_device = be.device if be.name == "warp" else None
         mesh = mesh_from_field(volume, gspec, model.center, model.scale, method=mesh_method,
-                               device=mesh_device, max_memory=max_memory)
+                               device=mesh_device, max_memory=max_memory,
+                               rotation=model.rotation)
     if len(mesh.faces) == 0:
         raise NeusogaError("marching cubes produced an empty mesh")
     return Reconstruction(model, gspec, volume, mesh, be.label, timings)

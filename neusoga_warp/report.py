@@ -115,7 +115,7 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
     def mesh_of(mode):
         try:
             return mesh_from_field(ref.consensus(views, vols, mode, params.eps), g,
-                                   model.center, model.scale)
+                                   model.center, model.scale, rotation=model.rotation)
         except NeusogaError:
             return None
 
@@ -154,7 +154,8 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
                     f"({empty} empty); dots = control vertices")
         if idx:
             ax.legend(fontsize=6, loc="upper right")
-    fig.text(0.5, 0.005, "normalized coordinates q = (p - c) / s; solid: outer rings, "
+    fig.text(0.5, 0.005, f"normalized coordinates q = ({'R p' if model.rotated else 'p'} - c) / s;"
+             " solid: outer rings, "
              "dashed: holes", ha="center", fontsize=8)
     fig.tight_layout(rect=(0, 0.01, 1, 0.97))
     output = Path(output)

@@ -187,8 +187,9 @@ def summarize(model: Model, *, model_path=None, mesh_path=None) -> dict:
             None
             if b is None
             else {
-                "lo": model.to_world(b[0]).tolist(),
-                "hi": model.to_world(b[1]).tolist(),
+                # world axis-aligned box (of the rotated box for a frame="pca" model)
+                "lo": model.world_box(b[0], b[1])[0].tolist(),
+                "hi": model.world_box(b[0], b[1])[1].tolist(),
                 "size": ((b[1] - b[0]) * model.scale).tolist(),
             }
         )
@@ -233,7 +234,7 @@ def summarize(model: Model, *, model_path=None, mesh_path=None) -> dict:
 
     return {
         "format_version": model.to_dict()["version"],
-        "transform": {"center": model.center.tolist(), "scale": model.scale},
+        "transform": model._transform_dict(),
         "params": {**asdict(p), "delta": p.delta, "pixel": p.pixel},
         "views": views,
         "stacks": stacks,
@@ -263,6 +264,10 @@ def format_summary(s: dict, title: str = "model") -> str:
     lines.append(
         f"  transform  center ({', '.join(_g(x) for x in c)})  scale {_g(s['transform']['scale'])}"
     )
+    if s["transform"].get("rotation") is not None:
+        rows = "; ".join(" ".join(_g(x) for x in r) for r in s["transform"]["rotation"])
+        lines.append(f"  rotation   [{rows}]  (frame {p.get('frame', 'axes')}: positions, "
+                     "spacings and sizes are along the frame axes)")
     lines.append(
         f"  params     n={p['n']} delta={_g(p['delta'])} ({_g(p['delta_px'])} px) "
         f"eps={_g(p['eps'])} "

@@ -5,7 +5,7 @@ deterministic: the same cloud and parameters give the same rings, bit for bit.
 """
 
 from .contours import mask_to_rings, rings_to_sheet_mask
-from .normalize import normalize
+from .normalize import normalize, pca_frame
 from .raster import rasterize, slab_layout
 from .solidify import SolidifyResult, solidify
 
@@ -13,6 +13,7 @@ __all__ = [
     "SolidifyResult",
     "mask_to_rings",
     "normalize",
+    "pca_frame",
     "rasterize",
     "rings_to_sheet_mask",
     "slab_layout",

@@ -25,3 +25,36 @@ def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     c = (lo + hi) / 2.0
     s = MARGIN * float(np.max((hi - lo) / 2.0))
     return (p - c) / s, c, s
+
+
+def pca_frame(points: np.ndarray) -> np.ndarray:
+    """Rotation ``R`` (3, 3) whose rows are the cloud's principal axes (``Params.frame="pca"``).
+
+    Convention (deterministic for a given cloud):
+
+    * the rows are eigenvectors of the covariance of the points (about their
+      mean, ``numpy.linalg.eigh``), in order of decreasing variance: frame
+      axis x is the direction of largest spread, z of least;
+    * rows 0 and 1 are signed so that their entry of largest magnitude is
+      positive (the first such entry on an exact tie);
+    * row 2 is ``row0 x row1``, so ``det R = +1`` (a proper rotation; its
+      sign is not free).
+
+    The frame coordinates of a point are ``p @ R.T``.  A sign from the entry
+    of largest magnitude (rather than, say, the skew) does not flip between
+    two samplings of a symmetric object.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    d = p - p.mean(axis=0)
+    cov = d.T @ d / max(len(p), 1)
+    w, v = np.linalg.eigh(cov)  # ascending eigenvalues, eigenvectors in columns
+    axes = v[:, np.argsort(-w, kind="stable")].T.copy()
+    for k in (0, 1):
+        if axes[k, np.argmax(np.abs(axes[k]))] < 0:
+            axes[k] = -axes[k]
+    # eigh's vectors are orthonormal to ~1e-16; one Gram-Schmidt pass keeps them so
+    axes[0] /= np.linalg.norm(axes[0])
+    axes[1] -= axes[0] * (axes[0] @ axes[1])
+    axes[1] /= np.linalg.norm(axes[1])
+    axes[2] = np.cross(axes[0], axes[1])
+    return axes
