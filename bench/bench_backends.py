@@ -186,11 +186,22 @@ def run_memmap(backend, bid, model_entry, g, consensus, folder):
         size = path.stat().st_size
         sample = float(out[g // 2, g // 2, g // 2])
         del out
-    return {"model": name, "grid": g, "backend": bid, "seconds": sec, "mvoxel_s": g**3 / sec / 1e6,
-            "slabs": int(slabs), "budget_mib": budget / 2**20, "peak_rss_mib": peak,
-            "rss_before_mib": base, "peak_anon_rss_mib": sampler.peak_anon,
-            "anon_rss_before_mib": base_anon, "peak_file_rss_mib": sampler.peak_file,
-            "file_gib": size / 2**30, "centre_value": sample}
+    return {
+        "model": name,
+        "grid": g,
+        "backend": bid,
+        "seconds": sec,
+        "mvoxel_s": g**3 / sec / 1e6,
+        "slabs": int(slabs),
+        "budget_mib": budget / 2**20,
+        "peak_rss_mib": peak,
+        "rss_before_mib": base,
+        "peak_anon_rss_mib": sampler.peak_anon,
+        "anon_rss_before_mib": base_anon,
+        "peak_file_rss_mib": sampler.peak_file,
+        "file_gib": size / 2**30,
+        "centre_value": sample,
+    }
 
 
 def cold_compile_seconds() -> float | None:
@@ -202,8 +213,9 @@ def cold_compile_seconds() -> float | None:
     )
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, WARP_CACHE_PATH=d)
-        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                           timeout=600)
+        r = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+        )
     if r.returncode != 0:
         return None
     return float(r.stdout.strip().splitlines()[-1])
@@ -219,8 +231,12 @@ def machine_info() -> dict:
                     break
     except OSError:
         pass
-    info = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform()}
+    info = {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
     try:
         import warp
 
@@ -242,19 +258,32 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--grids", type=int, nargs="+", default=[64, 128, 256])
     ap.add_argument("--backends", nargs="+", default=["numpy", "warp-cpu-1", "warp-cpu", "opencl"])
-    ap.add_argument("--meshes", nargs="*", default=["bunny.ply", "torus.STL"],
-                    help="shared meshes (names in ../shared/data or paths); none: fixture model")
+    ap.add_argument(
+        "--meshes",
+        nargs="*",
+        default=["bunny.ply", "torus.STL"],
+        help="shared meshes (names in ../shared/data or paths); none: fixture model",
+    )
     ap.add_argument("--points", type=int, default=100_000, help="points sampled per mesh")
     ap.add_argument("--consensus", default=None, help="hull | intersection | vote (model default)")
     ap.add_argument("--repeat", type=int, default=5, help="timed runs per configuration")
     ap.add_argument("--numpy-repeat", type=int, default=2, help="timed runs of the reference")
-    ap.add_argument("--numpy-max", type=int, default=256,
-                    help="skip the NumPy reference above this grid size")
-    ap.add_argument("--cold-compile", action="store_true",
-                    help="also measure the Warp compile time with an empty kernel cache")
-    ap.add_argument("--memmap", type=int, default=None, metavar="G",
-                    help="also evaluate G^3 once with the first Warp backend into a memory-mapped "
-                         ".npy (chunked in x-slabs within the default memory budget)")
+    ap.add_argument(
+        "--numpy-max", type=int, default=256, help="skip the NumPy reference above this grid size"
+    )
+    ap.add_argument(
+        "--cold-compile",
+        action="store_true",
+        help="also measure the Warp compile time with an empty kernel cache",
+    )
+    ap.add_argument(
+        "--memmap",
+        type=int,
+        default=None,
+        metavar="G",
+        help="also evaluate G^3 once with the first Warp backend into a memory-mapped "
+        ".npy (chunked in x-slabs within the default memory budget)",
+    )
     ap.add_argument("--memmap-dir", type=Path, default=None, help="folder for that .npy (temp)")
     ap.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/...)")
     args = ap.parse_args(argv)
@@ -277,14 +306,23 @@ def main(argv=None):
     for mname, model, note in models:
         stats = model_stats(model)
         mode = args.consensus or model.params.consensus
-        print(f"\nmodel {mname} ({note}); slices {stats['slices']}, {stats['edges']} edges, "
-              f"mean edges per bin {stats['mean_edges_per_bin']}; consensus {mode}", flush=True)
+        print(
+            f"\nmodel {mname} ({note}); slices {stats['slices']}, {stats['edges']} edges, "
+            f"mean edges per bin {stats['mean_edges_per_bin']}; consensus {mode}",
+            flush=True,
+        )
         for g in args.grids:
             ref_median = None
             ref_field = None
             for bid, be in backends.items():
-                row = {"model": mname, "grid": g, "backend": bid, "label": be.label,
-                       "consensus": mode, **{f"model_{k}": v for k, v in stats.items()}}
+                row = {
+                    "model": mname,
+                    "grid": g,
+                    "backend": bid,
+                    "label": be.label,
+                    "consensus": mode,
+                    **{f"model_{k}": v for k, v in stats.items()},
+                }
                 if bid == "numpy" and g > args.numpy_max:
                     row["status"] = f"skipped: reference not run above {args.numpy_max}^3"
                     rows.append(row)
@@ -297,19 +335,29 @@ def main(argv=None):
                 rep = args.numpy_repeat if bid == "numpy" else args.repeat
                 times, peak, out = time_config(be, model, g, mode, rep, warmup=bid != "numpy")
                 med = statistics.median(times)
-                row.update(status="ok", times_s=times, median_s=med, min_s=min(times),
-                           max_s=max(times), mvoxel_s=g**3 / med / 1e6, peak_rss_mib=peak,
-                           threads=getattr(be, "threads", None))
+                row.update(
+                    status="ok",
+                    times_s=times,
+                    median_s=med,
+                    min_s=min(times),
+                    max_s=max(times),
+                    mvoxel_s=g**3 / med / 1e6,
+                    peak_rss_mib=peak,
+                    threads=getattr(be, "threads", None),
+                )
                 if bid == "numpy":
                     ref_median, ref_field = med, out.copy()
                 elif ref_median is not None:
                     row["speedup_vs_numpy"] = ref_median / med
                     row["max_abs_diff_vs_numpy"] = float(np.max(np.abs(out - ref_field)))
                 rows.append(row)
-                print(f"  {g:5d}^3 {bid:18s} median {med:9.4f} s  "
-                      f"[{min(times):.4f}-{max(times):.4f}]"
-                      f"  {row['mvoxel_s']:8.2f} Mvox/s  x{fmt(row.get('speedup_vs_numpy'), '.1f')}"
-                      f"  peak {fmt(peak, '.0f')} MiB", flush=True)
+                print(
+                    f"  {g:5d}^3 {bid:18s} median {med:9.4f} s  "
+                    f"[{min(times):.4f}-{max(times):.4f}]"
+                    f"  {row['mvoxel_s']:8.2f} Mvox/s  x{fmt(row.get('speedup_vs_numpy'), '.1f')}"
+                    f"  peak {fmt(peak, '.0f')} MiB",
+                    flush=True,
+                )
     for bid, why in skipped.items():
         rows.append({"backend": bid, "status": f"unavailable: {why}"})
 
@@ -318,12 +366,20 @@ def main(argv=None):
     if args.memmap:
         warp_ids = [b for b in backends if b.startswith("warp-")]
         if warp_ids:
-            memmap = run_memmap(backends[warp_ids[0]], warp_ids[0], models[0], args.memmap,
-                                args.consensus, args.memmap_dir)
+            memmap = run_memmap(
+                backends[warp_ids[0]],
+                warp_ids[0],
+                models[0],
+                args.memmap,
+                args.consensus,
+                args.memmap_dir,
+            )
 
     # -- table ------------------------------------------------------------------
-    print("\n| model | grid | backend | median s | spread s | Mvoxel/s | x numpy | peak MiB |"
-          " compile s |")
+    print(
+        "\n| model | grid | backend | median s | spread s | Mvoxel/s | x numpy | peak MiB |"
+        " compile s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "grid" not in r:
@@ -331,10 +387,12 @@ def main(argv=None):
         if r["status"] != "ok":
             print(f"| {r['model']} | {r['grid']}^3 | {r['backend']} | {r['status']} |||||| ")
             continue
-        print(f"| {r['model']} | {r['grid']}^3 | {r['backend']} | {r['median_s']:.4f} | "
-              f"{r['min_s']:.4f}-{r['max_s']:.4f} | {r['mvoxel_s']:.2f} | "
-              f"{fmt(r.get('speedup_vs_numpy'), '.1f')} | {fmt(r['peak_rss_mib'], '.0f')} | "
-              f"{fmt(r.get('compile_s'), '.2f')} |")
+        print(
+            f"| {r['model']} | {r['grid']}^3 | {r['backend']} | {r['median_s']:.4f} | "
+            f"{r['min_s']:.4f}-{r['max_s']:.4f} | {r['mvoxel_s']:.2f} | "
+            f"{fmt(r.get('speedup_vs_numpy'), '.1f')} | {fmt(r['peak_rss_mib'], '.0f')} | "
+            f"{fmt(r.get('compile_s'), '.2f')} |"
+        )
     for bid, why in skipped.items():
         print(f"(skipped {bid}: {why})")
     if cold is not None:
@@ -342,17 +400,24 @@ def main(argv=None):
     print(f"NumPy reference not run above {args.numpy_max}^3.")
 
     if memmap is not None:
-        print(f"{memmap['grid']}^3 into a memory-mapped .npy with {memmap['backend']}: "
-              f"{memmap['seconds']:.1f} s ({memmap['mvoxel_s']:.1f} Mvoxel/s), {memmap['slabs']} "
-              f"x-slabs (budget {memmap['budget_mib']:.0f} MiB); peak RSS "
-              f"{memmap['peak_rss_mib']:.0f} MiB (before: {memmap['rss_before_mib']:.0f}), "
-              f"of which anonymous {memmap['peak_anon_rss_mib']:.0f} MiB "
-              f"(before: {memmap['anon_rss_before_mib']:.0f}),"
-              f" file-backed (the memmap) {memmap['peak_file_rss_mib']:.0f} MiB;"
-              f" file {memmap['file_gib']:.2f} GiB")
-    result = {"machine": machine_info(), "argv": sys.argv, "cold_compile_s": cold,
-              "memmap": memmap,
-              "skipped": skipped, "rows": rows}
+        print(
+            f"{memmap['grid']}^3 into a memory-mapped .npy with {memmap['backend']}: "
+            f"{memmap['seconds']:.1f} s ({memmap['mvoxel_s']:.1f} Mvoxel/s), {memmap['slabs']} "
+            f"x-slabs (budget {memmap['budget_mib']:.0f} MiB); peak RSS "
+            f"{memmap['peak_rss_mib']:.0f} MiB (before: {memmap['rss_before_mib']:.0f}), "
+            f"of which anonymous {memmap['peak_anon_rss_mib']:.0f} MiB "
+            f"(before: {memmap['anon_rss_before_mib']:.0f}),"
+            f" file-backed (the memmap) {memmap['peak_file_rss_mib']:.0f} MiB;"
+            f" file {memmap['file_gib']:.2f} GiB"
+        )
+    result = {
+        "machine": machine_info(),
+        "argv": sys.argv,
+        "cold_compile_s": cold,
+        "memmap": memmap,
+        "skipped": skipped,
+        "rows": rows,
+    }
     out_path = args.out or (HERE / "results" / f"bench_{time.strftime('%Y%m%d_%H%M%S')}.json")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(json.dumps(result, indent=1, default=float))

@@ -101,8 +101,11 @@ def load_truths(names, data_dir: Path):
     from neusoga_warp.io import _read_trimesh
 
     out = {}
-    files = {p.stem: p for p in sorted(data_dir.glob("*")) if p.suffix.lower() in
-             {".off", ".obj", ".stl", ".ply", ".glb"}}
+    files = {
+        p.stem: p
+        for p in sorted(data_dir.glob("*"))
+        if p.suffix.lower() in {".off", ".obj", ".stl", ".ply", ".glb"}
+    }
     for name in names:
         if name in SYNTHETIC:
             out[name] = synthetic_truth(name)
@@ -116,8 +119,11 @@ def load_truths(names, data_dir: Path):
 
 
 def all_shape_names(data_dir: Path):
-    return sorted(p.stem for p in data_dir.glob("*")
-                  if p.suffix.lower() in {".off", ".obj", ".stl", ".ply", ".glb"}) + list(SYNTHETIC)
+    return sorted(
+        p.stem
+        for p in data_dir.glob("*")
+        if p.suffix.lower() in {".off", ".obj", ".stl", ".ply", ".glb"}
+    ) + list(SYNTHETIC)
 
 
 # -- inputs -------------------------------------------------------------------
@@ -138,7 +144,7 @@ def make_points(mesh, n, condition, seed=0):
     if condition == "gauss":
         p = p + rng.normal(0.0, 0.005 * diag, p.shape)
     elif condition == "outliers":
-        k = int(round(0.05 * n))
+        k = round(0.05 * n)
         lo, hi = mesh.bounds
         pad = 0.05 * (hi - lo)
         idx = rng.choice(n, k, replace=False)
@@ -169,8 +175,10 @@ def run_ours(points, grid, params, backend):
         t0 = time.perf_counter()
         F = ref.consensus(views, vols, mode, model.params.eps)
         try:
-            mesh, err = mesh_from_field(F, g, model.center, model.scale,
-                                        rotation=model.rotation), None
+            mesh, err = (
+                mesh_from_field(F, g, model.center, model.scale, rotation=model.rotation),
+                None,
+            )
             if len(mesh.faces) == 0:
                 mesh, err = None, "empty mesh"
         except NeusogaError as exc:
@@ -253,8 +261,18 @@ def _shade(ax, pts, nrm, title, lo, hi):
     light = np.array([0.4, -0.5, 0.77])
     light /= np.linalg.norm(light)
     c = 0.25 + 0.75 * np.abs(nrm @ light)
-    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=0.6, c=c, cmap="gray", vmin=0, vmax=1,
-               depthshade=False, linewidths=0)
+    ax.scatter(
+        pts[:, 0],
+        pts[:, 1],
+        pts[:, 2],
+        s=0.6,
+        c=c,
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        depthshade=False,
+        linewidths=0,
+    )
     _frame(ax, title, lo, hi)
 
 
@@ -305,20 +323,29 @@ def median(xs):
 
 
 def markdown(rows, methods, default_mode, argv):
-    lines = ["# Reconstruction quality", "",
-             f"Regenerate: `python bench/quality.py {' '.join(argv)}`", "",
-             "Chamfer-L1 (CD) and F-scores in units of the ground truth's bounding-box diagonal "
-             "(100k samples per mesh); NC = normal consistency; IoU on 64^3 points where the truth "
-             "is watertight; wt = share of outputs that are watertight with positive volume. "
-             f"Default consensus: `{default_mode}`.", ""]
-    configs = sorted({(r["condition"], r["points"]) for r in rows},
-                     key=lambda c: (CONDITIONS.index(c[0]), c[1]))
+    lines = [
+        "# Reconstruction quality",
+        "",
+        f"Regenerate: `python bench/quality.py {' '.join(argv)}`",
+        "",
+        "Chamfer-L1 (CD) and F-scores in units of the ground truth's bounding-box diagonal "
+        "(100k samples per mesh); NC = normal consistency; IoU on 64^3 points where the truth "
+        "is watertight; wt = share of outputs that are watertight with positive volume. "
+        f"Default consensus: `{default_mode}`.",
+        "",
+    ]
+    configs = sorted(
+        {(r["condition"], r["points"]) for r in rows}, key=lambda c: (CONDITIONS.index(c[0]), c[1])
+    )
     for cond, n in configs:
         sel = [r for r in rows if r["condition"] == cond and r["points"] == n]
         shapes = sorted({r["shape"] for r in sel})
-        lines += [f"## {cond}, {n} points: F-score@1% per shape", "",
-                  "| shape | " + " | ".join(methods) + " |",
-                  "| --- |" + " --- |" * len(methods)]
+        lines += [
+            f"## {cond}, {n} points: F-score@1% per shape",
+            "",
+            "| shape | " + " | ".join(methods) + " |",
+            "| --- |" + " --- |" * len(methods),
+        ]
         by = {(r["shape"], r["method"]): r for r in sel}
         for s in shapes:
             cells = []
@@ -332,10 +359,16 @@ def markdown(rows, methods, default_mode, argv):
                     mark = "" if r["watertight"] and r["positive_volume"] else "*"
                     cells.append(_fmt(r["fscore"]["0.01"]) + mark)
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        lines += ["", "`*` = output not watertight (or not positive volume).", "",
-                  f"Summary ({cond}, {n} points; medians over shapes):", "",
-                  "| method | F@0.5% | F@1% | F@2% | min F@1% | CD-L1 | NC | IoU | wt | failed | s/shape |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        lines += [
+            "",
+            "`*` = output not watertight (or not positive volume).",
+            "",
+            f"Summary ({cond}, {n} points; medians over shapes):",
+            "",
+            "| method | F@0.5% | F@1% | F@2% | min F@1% | CD-L1 | NC | IoU | wt | failed "
+            "| s/shape |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
         for m in methods:
             rs = [r for r in sel if r["method"] == m]
             ok = [r for r in rs if not r.get("error")]
@@ -345,12 +378,14 @@ def markdown(rows, methods, default_mode, argv):
             f1 = [r["fscore"]["0.01"] for r in ok]
             lines.append(
                 f"| {m} | {_fmt(median([r['fscore']['0.005'] for r in ok]))} | {_fmt(median(f1))} "
-                f"| {_fmt(median([r['fscore']['0.02'] for r in ok]))} | {_fmt(min(f1) if f1 else None)} "
+                f"| {_fmt(median([r['fscore']['0.02'] for r in ok]))} "
+                f"| {_fmt(min(f1) if f1 else None)} "
                 f"| {_fmt(median([r['chamfer_l1'] for r in ok]), 4)} "
                 f"| {_fmt(median([r['normal_consistency'] for r in ok]))} "
                 f"| {_fmt(median([r['iou'] for r in ok]))} "
                 f"| {sum(r['watertight'] and r['positive_volume'] for r in ok)}/{len(rs)} "
-                f"| {len(rs) - len(ok)} | {_fmt(median([r['seconds'] for r in ok]), 1)} |")
+                f"| {len(rs) - len(ok)} | {_fmt(median([r['seconds'] for r in ok]), 1)} |"
+            )
         lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -361,18 +396,36 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data")
     ap.add_argument("--shapes", nargs="+", default=None, help="default: every shape")
-    ap.add_argument("--points", nargs="+", type=int, default=[3000, 10000, 100000],
-                    help="sizes of the clean clouds")
-    ap.add_argument("--noise", nargs="+", default=list(CONDITIONS), choices=CONDITIONS,
-                    help="conditions (clean runs at every --points size, the rest at --noise-points)")
+    ap.add_argument(
+        "--points",
+        nargs="+",
+        type=int,
+        default=[3000, 10000, 100000],
+        help="sizes of the clean clouds",
+    )
+    ap.add_argument(
+        "--noise",
+        nargs="+",
+        default=list(CONDITIONS),
+        choices=CONDITIONS,
+        help="conditions (clean runs at every --points size, the rest at --noise-points)",
+    )
     ap.add_argument("--noise-points", type=int, default=10000)
     ap.add_argument("--grid", type=int, default=256)
-    ap.add_argument("--peers", default=",".join(("poisson", "bpa", "alpha")),
-                    help="comma list of poisson, bpa, alpha (poisson adds poisson_trim), or none")
+    ap.add_argument(
+        "--peers",
+        default=",".join(("poisson", "bpa", "alpha")),
+        help="comma list of poisson, bpa, alpha (poisson adds poisson_trim), or none",
+    )
     ap.add_argument("--samples", type=int, default=100_000, help="metric samples per mesh")
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a Params field for our runs (repeatable)")
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a Params field for our runs (repeatable)",
+    )
     ap.add_argument("--no-gallery", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "quality")
     args = ap.parse_args(argv)
@@ -410,10 +463,19 @@ def main(argv=None) -> int:
     if not args.no_gallery:
         gal.mkdir(parents=True, exist_ok=True)
     rows = []
-    meta = {"backend": be.label, "grid": args.grid, "params": kw, "samples": args.samples,
-            "open3d": getattr(o3d, "__version__", None), "argv": argv}
-    print(f"{len(shapes)} shapes x {len(configs)} configs, backend {be.label}, grid {args.grid}, "
-          f"open3d {meta['open3d']}", flush=True)
+    meta = {
+        "backend": be.label,
+        "grid": args.grid,
+        "params": kw,
+        "samples": args.samples,
+        "open3d": getattr(o3d, "__version__", None),
+        "argv": argv,
+    }
+    print(
+        f"{len(shapes)} shapes x {len(configs)} configs, backend {be.label}, grid {args.grid}, "
+        f"open3d {meta['open3d']}",
+        flush=True,
+    )
     for name in shapes:
         truth, inside = truths[name]
         ts = sample_with_normals(truth, args.samples, seed=0)
@@ -428,29 +490,60 @@ def main(argv=None) -> int:
             res.update(run_peers(pts, peer_rows, o3d) if peers else {})
             for m in methods:
                 mesh, secs, err = res.get(m, (None, 0.0, "not run"))
-                row = {"shape": name, "condition": cond, "points": n, "method": m,
-                       "seconds": secs, "truth_watertight": bool(truth.is_watertight)}
+                row = {
+                    "shape": name,
+                    "condition": cond,
+                    "points": n,
+                    "method": m,
+                    "seconds": secs,
+                    "truth_watertight": bool(truth.is_watertight),
+                }
                 if err is not None and mesh is None:
-                    row.update(error=err, watertight=False, positive_volume=False,
-                               fscore={"0.005": 0.0, "0.01": 0.0, "0.02": 0.0})
+                    row.update(
+                        error=err,
+                        watertight=False,
+                        positive_volume=False,
+                        fscore={"0.005": 0.0, "0.01": 0.0, "0.02": 0.0},
+                    )
                 else:
-                    met = compare_meshes(mesh, truth, samples=args.samples, truth_samples=ts,
-                                         truth_inside=inside)
+                    met = compare_meshes(
+                        mesh, truth, samples=args.samples, truth_samples=ts, truth_inside=inside
+                    )
                     row.update(met, faces=len(mesh.faces))
                 rows.append(row)
-                print(f"{name:>16} {cond:>10} {n:>7} {m:>13}: F@1% "
-                      f"{row['fscore']['0.01']:.3f}  CD {_fmt(row.get('chamfer_l1'), 4)}  "
-                      f"wt {row['watertight']}  {secs:.1f}s {row.get('error') or ''}", flush=True)
+                print(
+                    f"{name:>16} {cond:>10} {n:>7} {m:>13}: F@1% "
+                    f"{row['fscore']['0.01']:.3f}  CD {_fmt(row.get('chamfer_l1'), 4)}  "
+                    f"wt {row['watertight']}  {secs:.1f}s {row.get('error') or ''}",
+                    flush=True,
+                )
             if not args.no_gallery and cond == "clean" and n == max(args.points):
-                ok = [r for r in rows if r["shape"] == name and r["condition"] == cond
-                      and r["points"] == n and r["method"] in peer_rows and not r.get("error")]
+                ok = [
+                    r
+                    for r in rows
+                    if r["shape"] == name
+                    and r["condition"] == cond
+                    and r["points"] == n
+                    and r["method"] in peer_rows
+                    and not r.get("error")
+                ]
                 panels = [(f"ours ({params.consensus})", res[params.consensus][0])]
                 if ok:
                     best = max(ok, key=lambda r: r["fscore"]["0.01"])
-                    panels.append((f"best peer: {best['method']} "
-                                   f"(F@1% {best['fscore']['0.01']:.3f})", res[best["method"]][0]))
-                mine = next(r for r in rows if r["shape"] == name and r["condition"] == cond
-                            and r["points"] == n and r["method"] == params.consensus)
+                    panels.append(
+                        (
+                            f"best peer: {best['method']} (F@1% {best['fscore']['0.01']:.3f})",
+                            res[best["method"]][0],
+                        )
+                    )
+                mine = next(
+                    r
+                    for r in rows
+                    if r["shape"] == name
+                    and r["condition"] == cond
+                    and r["points"] == n
+                    and r["method"] == params.consensus
+                )
                 panels[0] = (panels[0][0] + f" F@1% {mine['fscore']['0.01']:.3f}", panels[0][1])
                 try:
                     gallery(gal / f"{name}.png", name, pts, panels, lo, hi)

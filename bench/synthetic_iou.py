@@ -16,13 +16,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from synthetic import SHAPES  # noqa: E402
+from synthetic import SHAPES
 
-from neusoga_warp import reference as ref  # noqa: E402
-from neusoga_warp.backends import get_backend  # noqa: E402
-from neusoga_warp.grid import GridSpec  # noqa: E402
-from neusoga_warp.model import Params  # noqa: E402
-from neusoga_warp.pipeline import build_model  # noqa: E402
+from neusoga_warp import reference as ref
+from neusoga_warp.backends import get_backend
+from neusoga_warp.grid import GridSpec
+from neusoga_warp.model import Params
+from neusoga_warp.pipeline import build_model
 
 MODES = ("hull", "intersection", "vote")
 
@@ -47,8 +47,12 @@ def main(argv=None):
         truth = inside(model.to_world(grid.points())).reshape(grid.shape)
         row = []
         for mode in MODES:
-            F = ref.consensus([parts[k] for k in ("side", "front", "top")],
-                              [parts[k] for k in ("x", "y", "z")], mode, model.params.eps)
+            F = ref.consensus(
+                [parts[k] for k in ("side", "front", "top")],
+                [parts[k] for k in ("x", "y", "z")],
+                mode,
+                model.params.eps,
+            )
             o = F > 0.5
             row.append(f"{(o & truth).sum() / (o | truth).sum():.3f}")
         print(f"| {name} | " + " | ".join(row) + f" | {tb:.1f} |")

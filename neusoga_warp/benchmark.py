@@ -389,7 +389,8 @@ def run_e2e(
                 {
                     "total_s": total,
                     "stages": dict(res.timings.stages),
-                    "worker": dict(res.timings.worker), "workers": res.timings.workers,
+                    "worker": dict(res.timings.worker),
+                    "workers": res.timings.workers,
                     "stage_peak_rss_mib": dict(res.timings.peak_rss_mib),
                     "peak_rss_mib": mem.peak_mib,
                     "delta_rss_mib": mem.delta_mib,

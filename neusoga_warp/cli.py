@@ -31,9 +31,11 @@ PARAM_HELP = {
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",
-    "open_radius_cap": "sparse rings that never filled may close up to this radius, pixels (0: off)",
+    "open_radius_cap": (
+        "sparse rings that never filled may close up to this radius, pixels (0: off)"
+    ),
     "frame": "slicing frame: axes (the world axes) or pca (the cloud's principal axes, "
-             "for objects not aligned with the axes; the mesh is mapped back to world)",
+    "for objects not aligned with the axes; the mesh is mapped back to world)",
 }
 #: choices of the str parameters that have a fixed set of values
 PARAM_CHOICES = {"frame": ["axes", "pca"]}
@@ -45,15 +47,27 @@ def _log(args, msg: str) -> None:
 
 
 def _add_backend_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", default="auto", choices=["auto", "numpy", "warp", "opencl"],
-                   help="compute backend (default: %(default)s = fastest present)")
-    p.add_argument("--device", default=None,
-                   help="device: cpu, cuda, cuda:0, auto (Warp) or opencl:P:D (OpenCL)")
-    p.add_argument("--max-memory", default=None,
-                   help="working-memory budget for chunked grid evaluation, e.g. 512M, 2G "
-                        "(default: a quarter of available memory, 256M..4G)")
+    p.add_argument(
+        "--backend",
+        default="auto",
+        choices=["auto", "numpy", "warp", "opencl"],
+        help="compute backend (default: %(default)s = fastest present)",
+    )
+    p.add_argument(
+        "--device",
+        default=None,
+        help="device: cpu, cuda, cuda:0, auto (Warp) or opencl:P:D (OpenCL)",
+    )
+    p.add_argument(
+        "--max-memory",
+        default=None,
+        help="working-memory budget for chunked grid evaluation, e.g. 512M, 2G "
+        "(default: a quarter of available memory, 256M..4G)",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress or messages")
-    p.add_argument("--verbose", "-v", action="store_true", help="say what was chosen and how long it took")
+    p.add_argument(
+        "--verbose", "-v", action="store_true", help="say what was chosen and how long it took"
+    )
 
 
 def _add_param_args(p: argparse.ArgumentParser) -> None:
@@ -65,9 +79,13 @@ def _add_param_args(p: argparse.ArgumentParser) -> None:
         default = getattr(defaults, f.name)
         typ = type(default) if default is not None else int
         g.add_argument(
-            f"--{f.name.replace('_', '-')}", dest=f.name, type=typ, default=default,
+            f"--{f.name.replace('_', '-')}",
+            dest=f.name,
+            type=typ,
+            default=default,
             choices=PARAM_CHOICES.get(f.name),
-            help=f"{PARAM_HELP.get(f.name, '')} (default: {'adaptive' if default is None else default})",
+            help=f"{PARAM_HELP.get(f.name, '')} "
+            f"(default: {'adaptive' if default is None else default})",
         )
 
 
@@ -115,19 +133,34 @@ def cmd_reconstruct(args) -> int:
     if args.verbose and getattr(be, "auto_reason", None):
         _log(args, be.auto_reason)
     show = False if args.quiet else None
-    res = reconstruct(points, params, grid=args.grid, backend=args.backend, device=args.device,
-                      max_memory=_memory(args), show_progress=show)
+    res = reconstruct(
+        points,
+        params,
+        grid=args.grid,
+        backend=args.backend,
+        device=args.device,
+        max_memory=_memory(args),
+        show_progress=show,
+    )
     res.timings.stages = {"load": t_load, **res.timings.stages}
     t1 = time.perf_counter()
     export_mesh(res.mesh, out)
-    res.model.metadata.update({"mesh_vertices": len(res.mesh.vertices),
-                               "mesh_faces": len(res.mesh.faces), "grid": args.grid})
+    res.model.metadata.update(
+        {
+            "mesh_vertices": len(res.mesh.vertices),
+            "mesh_faces": len(res.mesh.faces),
+            "grid": args.grid,
+        }
+    )
     if args.model:
         save_model(res.model, args.model)
     res.timings.add("export", time.perf_counter() - t1)
     st = mesh_stats(res.mesh)
-    _log(args, f"wrote {out}: {st['faces']} faces, watertight={st['watertight']}, "
-               f"volume={st['volume']:.6g} ({res.backend}, {sum(res.timings.stages.values()):.2f} s)")
+    _log(
+        args,
+        f"wrote {out}: {st['faces']} faces, watertight={st['watertight']}, "
+        f"volume={st['volume']:.6g} ({res.backend}, {sum(res.timings.stages.values()):.2f} s)",
+    )
     if args.model:
         _log(args, f"wrote {args.model}")
     if args.profile:
@@ -165,8 +198,11 @@ def cmd_evaluate(args) -> int:
             vol.flush()
             del vol
         prog.close()
-        _log(args, f"wrote {out}: float32 {grid.shape} [x, y, z] over [-1, 1]^3 normalized "
-                   f"({be.label}, {time.perf_counter() - t0:.2f} s)")
+        _log(
+            args,
+            f"wrote {out}: float32 {grid.shape} [x, y, z] over [-1, 1]^3 normalized "
+            f"({be.label}, {time.perf_counter() - t0:.2f} s)",
+        )
         return 0
     check_output_fits(grid, bytes_per_voxel=4 * 3)
     vol = be.evaluate_grid(model, grid, max_memory=_memory(args), progress=prog)
@@ -175,8 +211,11 @@ def cmd_evaluate(args) -> int:
     mesh = mesh_from_field(vol, grid, model.center, model.scale, rotation=model.rotation)
     export_mesh(mesh, out)
     st = mesh_stats(mesh)
-    _log(args, f"wrote {out}: {st['faces']} faces, watertight={st['watertight']} "
-               f"(field {t_field:.2f} s on {be.label}, total {time.perf_counter() - t0:.2f} s)")
+    _log(
+        args,
+        f"wrote {out}: {st['faces']} faces, watertight={st['watertight']} "
+        f"(field {t_field:.2f} s on {be.label}, total {time.perf_counter() - t0:.2f} s)",
+    )
     return 0
 
 
@@ -207,32 +246,63 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"neusoga-warp {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("reconstruct", help="points (or a sampled mesh) -> watertight mesh + model JSON",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("input", help="point cloud (.ply .xyz .txt .csv .pts .npy) or mesh (.obj .stl .off .ply .glb) with --sample")
+    p = sub.add_parser(
+        "reconstruct",
+        help="points (or a sampled mesh) -> watertight mesh + model JSON",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "input",
+        help="point cloud (.ply .xyz .txt .csv .pts .npy) "
+        "or mesh (.obj .stl .off .ply .glb) with --sample",
+    )
     p.add_argument("-o", "--output", required=True, help="output mesh (.ply .stl .obj .off .glb)")
     p.add_argument("--model", help="also write the symbolic model here (.json)")
-    p.add_argument("--grid", type=int, default=256, help="grid resolution G (G^3 over the domain) (default: 256)")
-    p.add_argument("--consensus", default=Params().consensus, choices=["vote", "intersection", "hull"],
-                   help=f"consensus mode (default: {Params().consensus})")
-    p.add_argument("--sample", type=int, default=None, help="sample N surface points from a mesh input")
+    p.add_argument(
+        "--grid",
+        type=int,
+        default=256,
+        help="grid resolution G (G^3 over the domain) (default: 256)",
+    )
+    p.add_argument(
+        "--consensus",
+        default=Params().consensus,
+        choices=["vote", "intersection", "hull"],
+        help=f"consensus mode (default: {Params().consensus})",
+    )
+    p.add_argument(
+        "--sample", type=int, default=None, help="sample N surface points from a mesh input"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of --sample (default: 0)")
     p.add_argument("--profile", action="store_true", help="print the time of every stage")
     _add_backend_args(p)
     _add_param_args(p)
     p.set_defaults(func=cmd_reconstruct)
 
-    p = sub.add_parser("evaluate", help="re-evaluate a saved model at any resolution (no points needed)")
+    p = sub.add_parser(
+        "evaluate", help="re-evaluate a saved model at any resolution (no points needed)"
+    )
     p.add_argument("model", help="model JSON written by reconstruct --model")
-    p.add_argument("-o", "--output", required=True,
-                   help="mesh (.ply .stl .obj .off .glb) or field volume (.npy, float32 [x, y, z], memory-mapped)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="mesh (.ply .stl .obj .off .glb) "
+        "or field volume (.npy, float32 [x, y, z], memory-mapped)",
+    )
     p.add_argument("--grid", type=int, default=256, help="grid resolution G (default: 256)")
-    p.add_argument("--consensus", default=None, choices=["vote", "intersection", "hull"],
-                   help="override the model's consensus mode")
+    p.add_argument(
+        "--consensus",
+        default=None,
+        choices=["vote", "intersection", "hull"],
+        help="override the model's consensus mode",
+    )
     _add_backend_args(p)
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("backends", help="list the backends and devices usable here, and why others are not")
+    p = sub.add_parser(
+        "backends", help="list the backends and devices usable here, and why others are not"
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_backends)
 
@@ -269,7 +339,9 @@ def main(argv=None) -> int:
         print("neusoga: interrupted", file=sys.stderr)
         return 130
     except MemoryError:
-        print("neusoga: error: out of memory; use a smaller --grid or --max-memory", file=sys.stderr)
+        print(
+            "neusoga: error: out of memory; use a smaller --grid or --max-memory", file=sys.stderr
+        )
         return 2
 
 

@@ -96,8 +96,10 @@ def csg_grid(models, resolution: int) -> GridSpec:
 def model_grid(model: Model, world: GridSpec) -> GridSpec:
     """The world grid expressed in a model's normalized coordinates (axis-frame models only)."""
     if model.rotated:
-        raise NeusogaError("a rotated (frame='pca') model sees a world grid as a rotated "
-                           "grid; evaluate its points instead (see model_field)")
+        raise NeusogaError(
+            "a rotated (frame='pca') model sees a world grid as a rotated "
+            "grid; evaluate its points instead (see model_field)"
+        )
     o = model.to_normalized(np.asarray(world.origin))
     s = np.asarray(world.spacing) / model.scale
     return GridSpec(tuple(o), tuple(s), world.shape)

@@ -61,7 +61,11 @@ class GridSpec:
         return GridSpec(o, self.spacing, (i1 - i0, self.shape[1], self.shape[2]))
 
     def to_dict(self) -> dict:
-        return {"origin": list(self.origin), "spacing": list(self.spacing), "shape": list(self.shape)}
+        return {
+            "origin": list(self.origin),
+            "spacing": list(self.spacing),
+            "shape": list(self.shape),
+        }
 
 
 def available_memory() -> int:

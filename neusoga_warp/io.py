@@ -45,8 +45,9 @@ class atomic_path:
         self.parent = parent
 
     def __enter__(self) -> str:
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=self.suffix,
-                                        dir=self.parent)
+        fd, self.tmp = tempfile.mkstemp(
+            prefix=f".{self.path.stem}.", suffix=self.suffix, dir=self.parent
+        )
         os.close(fd)
         return self.tmp
 
@@ -76,9 +77,7 @@ def validate_points(points, source: str = "point cloud") -> np.ndarray:
         raise NeusogaError(f"{source}: the point cloud is empty")
     bad = ~np.all(np.isfinite(p), axis=1)
     if bad.any():
-        raise NeusogaError(
-            f"{source}: {int(bad.sum())} of {len(p)} points contain NaN or infinity"
-        )
+        raise NeusogaError(f"{source}: {int(bad.sum())} of {len(p)} points contain NaN or infinity")
     if len(p) < 4:
         raise NeusogaError(f"{source}: needs at least 4 points, got {len(p)}")
     ext = p.max(axis=0) - p.min(axis=0)

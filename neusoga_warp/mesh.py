@@ -41,9 +41,18 @@ LEVEL_GAP = 1e-3
 MC_BYTES_PER_VOXEL = {"skimage": 12, "warp": 64}
 
 
-def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
-                    level: float = 0.5, method: str = "auto", device: str | None = None,
-                    max_memory: int | None = None, rotation=None):
+def mesh_from_field(
+    volume: np.ndarray,
+    grid: GridSpec,
+    center,
+    scale: float,
+    *,
+    level: float = 0.5,
+    method: str = "auto",
+    device: str | None = None,
+    max_memory: int | None = None,
+    rotation=None,
+):
     """Triangle mesh of ``{F > level}`` in world coordinates ``(center + scale * q) @ rotation``.
 
     The volume is padded with one layer of 0 so the surface closes at the
@@ -83,8 +92,9 @@ def mesh_from_field(volume: np.ndarray, grid: GridSpec, center, scale: float, *,
         )
     if method == "auto":
         method = "warp" if device is not None and str(device).startswith("cuda") else "skimage"
-    verts, faces = marching_cubes_chunked(vol, level, method=method, device=device,
-                                          max_memory=max_memory)
+    verts, faces = marching_cubes_chunked(
+        vol, level, method=method, device=device, max_memory=max_memory
+    )
     # padded index i -> sample i - 1 at origin + (i - 1 + 0.5) * spacing
     sp = np.asarray(grid.spacing)
     q = verts * sp + (np.asarray(grid.origin) - 0.5 * sp)
@@ -116,7 +126,7 @@ def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
     out = np.zeros((b - a + 1, ny + 2, nz + 2), np.float32)
     s0, s1 = max(a - 1, 0), min(b - 1, nx - 1)  # padded plane i is sample plane i - 1
     if s1 >= s0:
-        out[s0 + 1 - a:s1 + 2 - a, 1:-1, 1:-1] = vol[s0:s1 + 1]
+        out[s0 + 1 - a : s1 + 2 - a, 1:-1, 1:-1] = vol[s0 : s1 + 1]
     lv, gap = np.float32(level), np.float32(LEVEL_GAP)
     near = np.abs(out - lv) < gap
     if near.any():
@@ -174,8 +184,14 @@ def _weld(keys_a: np.ndarray, idx_a: np.ndarray, keys_b: np.ndarray) -> np.ndarr
     return np.where(hit, idx_a[order[pos]], -1)
 
 
-def marching_cubes_chunked(volume: np.ndarray, level: float = 0.5, *, method: str = "skimage",
-                           device: str | None = None, max_memory: int | None = None):
+def marching_cubes_chunked(
+    volume: np.ndarray,
+    level: float = 0.5,
+    *,
+    method: str = "skimage",
+    device: str | None = None,
+    max_memory: int | None = None,
+):
     """Marching cubes of the 1-padded volume, slab by slab, welded into one mesh.
 
     Parameters

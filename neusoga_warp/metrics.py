@@ -247,10 +247,18 @@ def compare_meshes(
     T, Tn = truth_samples
     empty = pred is None or len(getattr(pred, "faces", [])) == 0
     if empty:
-        return {"empty": True, "watertight": False, "positive_volume": False,
-                "chamfer_l1": None, "fscore": {f"{t:g}": 0.0 for t in thresholds},
-                "normal_consistency": None, "iou": None, "samples": samples,
-                "iou_points": iou_resolution**3 if iou_resolution else 0, "unit": "truth bbox diagonal"}
+        return {
+            "empty": True,
+            "watertight": False,
+            "positive_volume": False,
+            "chamfer_l1": None,
+            "fscore": {f"{t:g}": 0.0 for t in thresholds},
+            "normal_consistency": None,
+            "iou": None,
+            "samples": samples,
+            "iou_points": iou_resolution**3 if iou_resolution else 0,
+            "unit": "truth bbox diagonal",
+        }
     P, Pn = sample_with_normals(pred, samples, seed=seed)
     out = chamfer_fscore(P, T, diag=diag, thresholds=thresholds, pred_normals=Pn, true_normals=Tn)
     watertight = bool(pred.is_watertight)
@@ -258,8 +266,13 @@ def compare_meshes(
     out["positive_volume"] = bool(watertight and pred.volume > 0)
     out["iou"] = (
         volumetric_iou(pred, truth, resolution=iou_resolution, truth_inside=truth_inside)
-        if iou_resolution else None
+        if iou_resolution
+        else None
     )
-    out.update(empty=False, samples=samples,
-               iou_points=iou_resolution**3 if iou_resolution else 0, unit="truth bbox diagonal")
+    out.update(
+        empty=False,
+        samples=samples,
+        iou_points=iou_resolution**3 if iou_resolution else 0,
+        unit="truth bbox diagonal",
+    )
     return out

@@ -80,7 +80,10 @@ class Params:
         except ValueError as exc:
             raise NeusogaError(str(exc)) from None
         checks = [
-            (_finite_pos(self.delta_px), f"delta_px must be a finite number > 0, got {self.delta_px}"),
+            (
+                _finite_pos(self.delta_px),
+                f"delta_px must be a finite number > 0, got {self.delta_px}",
+            ),
             (_finite_pos(self.eps), f"eps must be a finite number > 0, got {self.eps}"),
             (
                 _finite(self.gamma) and 0.5 <= self.gamma <= 4.0,
@@ -244,8 +247,9 @@ class Model:
     def __post_init__(self):
         self.center = np.asarray(self.center, dtype=np.float64).reshape(3)
         self.scale = float(self.scale)
-        rot = np.asarray(self.rotation if self.rotation is not None else np.eye(3),
-                         dtype=np.float64)
+        rot = np.asarray(
+            self.rotation if self.rotation is not None else np.eye(3), dtype=np.float64
+        )
         if rot.shape != (3, 3) or not np.all(np.isfinite(rot)):
             raise NeusogaError(f"model rotation must be a finite 3x3 matrix, got shape {rot.shape}")
         if not (np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) and np.linalg.det(rot) > 0):
@@ -361,7 +365,9 @@ class Model:
             if unknown:
                 raise NeusogaError(f"{source}: unknown parameters {sorted(unknown)}")
             params = Params(**pd).validate()
-            views = [Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])]
+            views = [
+                Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])
+            ]
             stacks = [
                 Stack(
                     axis=int(s["axis"]),
@@ -385,7 +391,9 @@ class Model:
         except NeusogaError:
             raise
         except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise NeusogaError(f"{source}: malformed model file ({type(exc).__name__}: {exc})") from None
+            raise NeusogaError(
+                f"{source}: malformed model file ({type(exc).__name__}: {exc})"
+            ) from None
         for kind, axis, i, sheet in model.all_sheets():
             for r in sheet.rings:
                 if not np.all(np.isfinite(r)):

@@ -71,8 +71,14 @@ class PackedModel:
         return int(self.edges.nbytes + self.bin_start.nbytes + self.bin_edges.nbytes)
 
 
-def pack_sheets(sheets: list[Sheet], delta: float, *, nbins: int = 128,
-                lo: float = DEFAULT_BIN_LO, hi: float = DEFAULT_BIN_HI):
+def pack_sheets(
+    sheets: list[Sheet],
+    delta: float,
+    *,
+    nbins: int = 128,
+    lo: float = DEFAULT_BIN_LO,
+    hi: float = DEFAULT_BIN_HI,
+):
     """Edges and u-bin CSR arrays for a list of sheets (see module docstring)."""
     width = (hi - lo) / nbins
     edge_parts, starts = [], [0]

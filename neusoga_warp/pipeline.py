@@ -1,7 +1,7 @@
 """The reconstruction pipeline: points -> symbolic model -> field on a grid -> mesh.
 
-    model = build_model(points, Params())           # observation (SPEC 6)
-    result = reconstruct(points, Params(), grid=256)  # + field + marching cubes
+model = build_model(points, Params())           # observation (SPEC 6)
+result = reconstruct(points, Params(), grid=256)  # + field + marching cubes
 """
 
 from __future__ import annotations
@@ -55,12 +55,15 @@ class Timings:
         lines = [f"{'stage':<36}{'seconds':>10}{'share':>8}{'peak MiB':>10}"]
         for k, v in self.stages.items():
             pk = self.peak_rss_mib.get(k)
-            lines.append(f"{k:<36}{v:>10.3f}{100 * v / max(total, 1e-12):>7.1f}%"
-                         f"{'' if pk is None else f'{pk:>10.0f}'}")
+            lines.append(
+                f"{k:<36}{v:>10.3f}{100 * v / max(total, 1e-12):>7.1f}%"
+                f"{'' if pk is None else f'{pk:>10.0f}'}"
+            )
         lines.append(f"{'total':<36}{total:>10.3f}")
         if self.worker:
-            lines.append(f"work inside the pool ({self.workers} processes; seconds summed "
-                         "over tasks):")
+            lines.append(
+                f"work inside the pool ({self.workers} processes; seconds summed over tasks):"
+            )
             for k, v in self.worker.items():
                 lines.append(f"  {k:<34}{v:>10.3f}")
         return "\n".join(lines)
@@ -91,8 +94,12 @@ def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | No
     cap = max(params.radius_cap, getattr(params, "open_radius_cap", 0))
     m = (params.radius if params.radius is not None else cap) + 2
     R = params.raster
-    return (max(rows[0] - m, 0), min(rows[-1] + m + 1, R),
-            max(cols[0] - m, 0), min(cols[-1] + m + 1, R))
+    return (
+        max(rows[0] - m, 0),
+        min(rows[-1] + m + 1, R),
+        max(cols[0] - m, 0),
+        min(cols[-1] + m + 1, R),
+    )
 
 
 def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, float]:
@@ -103,16 +110,21 @@ def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, f
     box = crop_box(mask, params)
     if box is None:
         return Sheet([]), 0, 0.0, 0.0
-    return _observe_crop(mask[box[0]:box[1], box[2]:box[3]], (box[0], box[2]), params)
+    return _observe_crop(mask[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params)
 
 
 def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
     t0 = time.perf_counter()
-    sol = solidify(crop, radius=params.radius, radius_cap=params.radius_cap,
-                   open_radius_cap=params.open_radius_cap)
+    sol = solidify(
+        crop,
+        radius=params.radius,
+        radius_cap=params.radius_cap,
+        open_radius_cap=params.open_radius_cap,
+    )
     t1 = time.perf_counter()
-    rings = mask_to_rings(sol.mask, simplify_px=params.simplify_px,
-                          raster=params.raster, offset=offset)
+    rings = mask_to_rings(
+        sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=offset
+    )
     return Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
 
 
@@ -123,8 +135,9 @@ def _observe_task(task):
     return _observe_crop(crop, offset, params)
 
 
-def observe_plane(uv: np.ndarray, params: Params, timings: Timings | None = None,
-                  stage: str = "") -> tuple[Sheet, int]:
+def observe_plane(
+    uv: np.ndarray, params: Params, timings: Timings | None = None, stage: str = ""
+) -> tuple[Sheet, int]:
     """Points in one plane -> oriented rings (SPEC 6.2, 6.4, 6.5). Returns (sheet, radius)."""
     with _timer(timings, f"{stage}rasterize"):
         mask = rasterize(uv, params.raster, min_count=params.min_points_px)
@@ -186,8 +199,9 @@ def _run_tasks(tasks: list, workers: int, progress: Progress):
         # Python >= 3.12 warns when forking a process that has threads (a Warp
         # or PoCL thread pool may exist here); the workers only run NumPy/SciPy
         # on their own data and never touch those libraries.
-        warnings.filterwarnings("ignore", message=r".*fork\(\) may lead to deadlocks",
-                                category=DeprecationWarning)
+        warnings.filterwarnings(
+            "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
+        )
         # chunks of a few tasks: fewer round trips, still balanced over the workers
         chunk = max(1, len(tasks) // (8 * workers))
         for res in pool.map(_observe_task, tasks, chunksize=chunk):
@@ -285,10 +299,16 @@ def build_model(
     k = 3
     for lay in layouts:
         K = len(lay.positions)
-        part = results[k:k + K]
+        part = results[k : k + K]
         k += K
-        stacks.append(Stack(axis=lay.axis, positions=lay.positions, spacing=lay.spacing,
-                            sheets=[r[0] for r in part]))
+        stacks.append(
+            Stack(
+                axis=lay.axis,
+                positions=lay.positions,
+                spacing=lay.spacing,
+                sheets=[r[0] for r in part],
+            )
+        )
         radii.append([r[1] for r in part])
     meta = {
         "generator": f"neusoga-warp {__version__}",
@@ -298,15 +318,22 @@ def build_model(
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
-    return Model(center=c, scale=s, params=params, views=views, stacks=stacks, metadata=meta,
-                 rotation=rotation)
+    return Model(
+        center=c,
+        scale=s,
+        params=params,
+        views=views,
+        stacks=stacks,
+        metadata=meta,
+        rotation=rotation,
+    )
 
 
 def _crop_task(mask: np.ndarray, params: Params):
     box = crop_box(mask, params)
     if box is None:
         return (None, (0, 0), params)
-    return (np.ascontiguousarray(mask[box[0]:box[1], box[2]:box[3]]), (box[0], box[2]), params)
+    return (np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]]), (box[0], box[2]), params)
 
 
 @dataclass
@@ -356,8 +383,11 @@ def reconstruct(
     if log and getattr(be, "auto_reason", None):
         log(be.auto_reason)
     model = build_model(
-        points, params, timings=timings,
-        progress=Progress(1, "observe", enabled=show_progress), workers=workers,
+        points,
+        params,
+        timings=timings,
+        progress=Progress(1, "observe", enabled=show_progress),
+        workers=workers,
     )
     model.metadata["backend"] = be.label
     t0 = time.perf_counter()
@@ -366,9 +396,16 @@ def reconstruct(
     timings.add(f"field ({be.label})", time.perf_counter() - t0)
     with _timer(timings, "marching cubes"):
         mesh_device = be.device if be.name == "warp" else None
-        mesh = mesh_from_field(volume, gspec, model.center, model.scale, method=mesh_method,
-                               device=mesh_device, max_memory=max_memory,
-                               rotation=model.rotation)
+        mesh = mesh_from_field(
+            volume,
+            gspec,
+            model.center,
+            model.scale,
+            method=mesh_method,
+            device=mesh_device,
+            max_memory=max_memory,
+            rotation=model.rotation,
+        )
     if len(mesh.faces) == 0:
         raise NeusogaError("marching cubes produced an empty mesh")
     return Reconstruction(model, gspec, volume, mesh, be.label, timings)

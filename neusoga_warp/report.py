@@ -38,8 +38,14 @@ def _rings(ax, sheet, color, lw=1.0, dots=False, label=None):
     for j, r in enumerate(sheet.rings):
         c = np.vstack([r, r[:1]])
         hole = (0.5 * np.sum(r[:, 0] * np.roll(r[:, 1], -1) - np.roll(r[:, 0], -1) * r[:, 1])) < 0
-        ax.plot(c[:, 0], c[:, 1], "--" if hole else "-", color=color, lw=lw,
-                label=label if j == 0 else None)
+        ax.plot(
+            c[:, 0],
+            c[:, 1],
+            "--" if hole else "-",
+            color=color,
+            lw=lw,
+            label=label if j == 0 else None,
+        )
         if dots:
             ax.plot(r[:, 0], r[:, 1], ".", color=color, ms=2.5)
 
@@ -66,8 +72,18 @@ def _shaded(ax, mesh, title, lo, hi, model=None):
     p, n = sample_with_normals(mesh, 30000, seed=0)
     light = np.array([0.4, -0.5, 0.77])
     light /= np.linalg.norm(light)
-    ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.5, c=0.25 + 0.75 * np.abs(n @ light), cmap="gray",
-               vmin=0, vmax=1, depthshade=False, linewidths=0)
+    ax.scatter(
+        p[:, 0],
+        p[:, 1],
+        p[:, 2],
+        s=0.5,
+        c=0.25 + 0.75 * np.abs(n @ light),
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        depthshade=False,
+        linewidths=0,
+    )
     _box3d(ax, title, lo, hi)
 
 
@@ -88,11 +104,19 @@ def pick_slices(stack, count: int) -> list[int]:
     if not full:
         return []
     pos = np.linspace(0, len(full) - 1, min(count, len(full)) + 2)[1:-1]
-    return sorted({full[int(round(p))] for p in pos})
+    return sorted({full[round(p)] for p in pos})
 
 
-def make_report(points, output, *, params=None, grid: int = 96, backend: str = "auto",
-                slices_per_axis: int = 4, title: str | None = None) -> dict:
+def make_report(
+    points,
+    output,
+    *,
+    params=None,
+    grid: int = 96,
+    backend: str = "auto",
+    slices_per_axis: int = 4,
+    title: str | None = None,
+) -> dict:
     """Reconstruct ``points`` and write the figure to ``output`` (PNG, PDF or SVG).
 
     Returns a dict of what was drawn (mode, grid, faces, watertight).
@@ -114,8 +138,13 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
 
     def mesh_of(mode):
         try:
-            return mesh_from_field(ref.consensus(views, vols, mode, params.eps), g,
-                                   model.center, model.scale, rotation=model.rotation)
+            return mesh_from_field(
+                ref.consensus(views, vols, mode, params.eps),
+                g,
+                model.center,
+                model.scale,
+                rotation=model.rotation,
+            )
         except NeusogaError:
             return None
 
@@ -127,11 +156,17 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
     sub = points[np.random.default_rng(0).permutation(len(points))[:10000]]
     ax.scatter(sub[:, 0], sub[:, 1], sub[:, 2], s=0.6, c=sub[:, 2], cmap="viridis", linewidths=0)
     _box3d(ax, f"input: {len(points)} points", lo, hi)
-    _shaded(fig.add_subplot(3, 3, 2, projection="3d"), hull,
-            "coarse hull (Phase I: views only)", lo, hi)
+    _shaded(
+        fig.add_subplot(3, 3, 2, projection="3d"), hull, "coarse hull (Phase I: views only)", lo, hi
+    )
     wt = bool(final is not None and final.is_watertight)
-    _shaded(fig.add_subplot(3, 3, 3, projection="3d"), final,
-            f"final mesh ({params.consensus}; {'watertight' if wt else 'NOT watertight'})", lo, hi)
+    _shaded(
+        fig.add_subplot(3, 3, 3, projection="3d"),
+        final,
+        f"final mesh ({params.consensus}; {'watertight' if wt else 'NOT watertight'})",
+        lo,
+        hi,
+    )
     q = model.to_normalized(points)
     for a in range(3):
         ax = fig.add_subplot(3, 3, 4 + a)
@@ -139,8 +174,12 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
         ax.plot(uv[:, 0], uv[:, 1], ",", color="0.6")
         _rings(ax, model.views[a], "C3", lw=1.2)
         r = model.metadata.get("closing_radius_px", {}).get("views", [None] * 3)[a]
-        _plane_axes(ax, a, f"{VIEW_NAMES[a]} view (along {AXIS_NAMES[a]}): "
-                    f"{len(model.views[a].rings)} rings, closing r={r} px")
+        _plane_axes(
+            ax,
+            a,
+            f"{VIEW_NAMES[a]} view (along {AXIS_NAMES[a]}): "
+            f"{len(model.views[a].rings)} rings, closing r={r} px",
+        )
     for a, st in enumerate(model.stacks):
         ax = fig.add_subplot(3, 3, 7 + a)
         idx = pick_slices(st, slices_per_axis)
@@ -148,18 +187,38 @@ def make_report(points, output, *, params=None, grid: int = 96, backend: str = "
         empty = sum(s.empty for s in st.sheets)
         for j, i in enumerate(idx):
             rr = radii[i] if i < len(radii) else "?"
-            _rings(ax, st.sheets[i], f"C{j}", dots=True,
-                   label=f"{AXIS_NAMES[a]}={st.positions[i]:+.2f} (r={rr})")
-        _plane_axes(ax, a, f"slices along {AXIS_NAMES[a]}: {len(st.sheets)} "
-                    f"({empty} empty); dots = control vertices")
+            _rings(
+                ax,
+                st.sheets[i],
+                f"C{j}",
+                dots=True,
+                label=f"{AXIS_NAMES[a]}={st.positions[i]:+.2f} (r={rr})",
+            )
+        _plane_axes(
+            ax,
+            a,
+            f"slices along {AXIS_NAMES[a]}: {len(st.sheets)} "
+            f"({empty} empty); dots = control vertices",
+        )
         if idx:
             ax.legend(fontsize=6, loc="upper right")
-    fig.text(0.5, 0.005, f"normalized coordinates q = ({'R p' if model.rotated else 'p'} - c) / s;"
-             " solid: outer rings, "
-             "dashed: holes", ha="center", fontsize=8)
+    fig.text(
+        0.5,
+        0.005,
+        f"normalized coordinates q = ({'R p' if model.rotated else 'p'} - c) / s;"
+        " solid: outer rings, "
+        "dashed: holes",
+        ha="center",
+        fontsize=8,
+    )
     fig.tight_layout(rect=(0, 0.01, 1, 0.97))
     output = Path(output)
     fig.savefig(output, dpi=100)
     plt.close(fig)
-    return {"output": str(output), "mode": params.consensus, "grid": grid,
-            "faces": 0 if final is None else len(final.faces), "watertight": wt}
+    return {
+        "output": str(output),
+        "mode": params.consensus,
+        "grid": grid,
+        "faces": 0 if final is None else len(final.faces),
+        "watertight": wt,
+    }

@@ -266,8 +266,10 @@ def format_summary(s: dict, title: str = "model") -> str:
     )
     if s["transform"].get("rotation") is not None:
         rows = "; ".join(" ".join(_g(x) for x in r) for r in s["transform"]["rotation"])
-        lines.append(f"  rotation   [{rows}]  (frame {p.get('frame', 'axes')}: positions, "
-                     "spacings and sizes are along the frame axes)")
+        lines.append(
+            f"  rotation   [{rows}]  (frame {p.get('frame', 'axes')}: positions, "
+            "spacings and sizes are along the frame axes)"
+        )
     lines.append(
         f"  params     n={p['n']} delta={_g(p['delta'])} ({_g(p['delta_px'])} px) "
         f"eps={_g(p['eps'])} "

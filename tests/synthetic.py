@@ -19,8 +19,12 @@ def torus(n, rng, R=0.7, r=0.25):
         v = rng.uniform(0, 2 * np.pi, 2 * n)
         keep = rng.uniform(0, R + r, 2 * n) < R + r * np.cos(v)
         u, v = u[keep], v[keep]
-        out.append(np.stack([(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u),
-                             r * np.sin(v)], axis=1))
+        out.append(
+            np.stack(
+                [(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u), r * np.sin(v)],
+                axis=1,
+            )
+        )
     pts = np.concatenate(out)[:n]
 
     def inside(x):
@@ -55,7 +59,7 @@ def boxes(n, rng, boxes_):
 
     out = []
     while sum(len(o) for o in out) < n:
-        for (lo, hi), a in zip(boxes_, areas):
+        for (lo, hi), a in zip(boxes_, areas, strict=False):
             p = _box_surface(int(2 * n * a) + 1, rng, lo, hi)
             for lo2, hi2 in boxes_:
                 if (lo2, hi2) != (lo, hi):
@@ -76,11 +80,15 @@ def box(n, rng):
 
 def l_block(n, rng):
     # an L-shaped block: its concavity is invisible in no view but the top one
-    return boxes(n, rng, [((-0.6, -0.6, -0.3), (0.6, 0.0, 0.3)), ((-0.6, -0.6, -0.3), (0.0, 0.6, 0.3))])
+    return boxes(
+        n, rng, [((-0.6, -0.6, -0.3), (0.6, 0.0, 0.3)), ((-0.6, -0.6, -0.3), (0.0, 0.6, 0.3))]
+    )
 
 
 def two_boxes(n, rng):
-    return boxes(n, rng, [((-0.7, -0.3, -0.3), (-0.1, 0.3, 0.3)), ((0.2, -0.2, -0.5), (0.7, 0.4, 0.1))])
+    return boxes(
+        n, rng, [((-0.7, -0.3, -0.3), (-0.1, 0.3, 0.3)), ((0.2, -0.2, -0.5), (0.7, 0.4, 0.1))]
+    )
 
 
 SHAPES = {"sphere": sphere, "box": box, "torus": torus, "l_block": l_block, "two_boxes": two_boxes}

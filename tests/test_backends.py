@@ -26,7 +26,9 @@ def test_transition_fixture(backend):
     d = load_npz_fixture("h.npz")
     for n in range(1, 9):
         got = np.asarray(backend.transition(d["s"], n), dtype=np.float64)
-        np.testing.assert_allclose(got, d[f"H{n}"], rtol=0, atol=atol_for(backend), err_msg=f"n={n}")
+        np.testing.assert_allclose(
+            got, d[f"H{n}"], rtol=0, atol=atol_for(backend), err_msg=f"n={n}"
+        )
 
 
 def test_csg_fixture(backend):
@@ -49,14 +51,19 @@ def test_sheet_fixture(backend, case):
     sheet = Sheet([np.asarray(r) for r in c["rings"]])
     got = backend.sheet_field(sheet, np.asarray(c["uv"]), delta=c["delta"], n=c["n"])
     np.testing.assert_allclose(
-        np.asarray(got, np.float64), np.asarray(c["F"]), rtol=0, atol=atol_for(backend),
+        np.asarray(got, np.float64),
+        np.asarray(c["F"]),
+        rtol=0,
+        atol=atol_for(backend),
         err_msg=f"{c['name']} delta={c['delta']} n={c['n']}",
     )
 
 
 def _stack(c) -> Stack:
     return Stack(
-        axis=c["axis"], positions=np.asarray(c["positions"]), spacing=c["spacing"],
+        axis=c["axis"],
+        positions=np.asarray(c["positions"]),
+        spacing=c["spacing"],
         sheets=[Sheet([np.asarray(r) for r in rings]) for rings in c["sheets"]],
     )
 

@@ -13,8 +13,12 @@ from neusoga_warp.cli import main
 
 def run(*args):
     """Run the CLI in a subprocess; returns (rc, stdout, stderr)."""
-    r = subprocess.run([sys.executable, "-m", "neusoga_warp", *map(str, args)],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "neusoga_warp", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     return r.returncode, r.stdout, r.stderr
 
 
@@ -39,8 +43,22 @@ def cloud(tmp_path_factory):
 
 def test_reconstruct_and_evaluate_round_trip(cloud, tmp_path):
     out, model = tmp_path / "s.ply", tmp_path / "s.json"
-    rc, _, err = run("reconstruct", cloud / "sphere.xyz", "-o", out, "--model", model,
-                     "--grid", 48, "--raster", 96, "--slices", 24, "--backend", "numpy")
+    rc, _, err = run(
+        "reconstruct",
+        cloud / "sphere.xyz",
+        "-o",
+        out,
+        "--model",
+        model,
+        "--grid",
+        48,
+        "--raster",
+        96,
+        "--slices",
+        24,
+        "--backend",
+        "numpy",
+    )
     assert rc == 0, err
     import trimesh
 
@@ -56,7 +74,9 @@ def test_reconstruct_and_evaluate_round_trip(cloud, tmp_path):
     v = np.load(vol)
     assert v.shape == (20, 20, 20) and v.dtype == np.float32
     assert v[10, 10, 10] > 0.5 and v[0, 0, 0] < 0.5
-    rc, _, err = run("evaluate", model, "-o", tmp_path / "e.stl", "--grid", 24, "--backend", "numpy")
+    rc, _, err = run(
+        "evaluate", model, "-o", tmp_path / "e.stl", "--grid", 24, "--backend", "numpy"
+    )
     assert rc == 0, err
     assert trimesh.load(tmp_path / "e.stl").is_watertight
 
@@ -65,7 +85,13 @@ def test_help_shows_defaults(capsys):
     with pytest.raises(SystemExit):
         main(["reconstruct", "--help"])
     text = " ".join(capsys.readouterr().out.split())  # undo argparse line wrapping
-    for s in ("(default: 2)", "(default: 0.2)", "(default: 0.75)", "(default: 256)", "(default: 64)"):
+    for s in (
+        "(default: 2)",
+        "(default: 0.2)",
+        "(default: 0.75)",
+        "(default: 256)",
+        "(default: 64)",
+    ):
         assert s in text
 
 
@@ -100,17 +126,20 @@ def test_bad_input_one_line_and_no_output(tmp_path, name):
     assert list(tmp_path.glob(".out*")) == []  # no temporary left either
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--n", "9"], "smoothness order"),
-    (["--tau", "0"], "tau"),
-    (["--eps", "-1"], "eps"),
-    (["--gamma", "0.1"], "gamma"),
-    (["--raster", "3"], "raster"),
-    (["--slices", "0"], "slices"),
-    (["--grid", "1"], "grid"),
-    (["--max-memory", "lots"], "memory"),
-    (["--sample", "2"], "sample"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--n", "9"], "smoothness order"),
+        (["--tau", "0"], "tau"),
+        (["--eps", "-1"], "eps"),
+        (["--gamma", "0.1"], "gamma"),
+        (["--raster", "3"], "raster"),
+        (["--slices", "0"], "slices"),
+        (["--grid", "1"], "grid"),
+        (["--max-memory", "lots"], "memory"),
+        (["--sample", "2"], "sample"),
+    ],
+)
 def test_bad_parameters(cloud, tmp_path, args, needle):
     out = tmp_path / "o.ply"
     rc, _, err = run("reconstruct", cloud / "sphere.npy", "-o", out, "--backend", "numpy", *args)
@@ -133,14 +162,22 @@ def test_mesh_input_needs_sample(tmp_path):
     import trimesh
 
     trimesh.creation.box().export(tmp_path / "b.stl")
-    rc, _, err = run("reconstruct", tmp_path / "b.stl", "-o", tmp_path / "o.ply")
+    _rc, _, err = run("reconstruct", tmp_path / "b.stl", "-o", tmp_path / "o.ply")
     one_line_error(err, "--sample")
 
 
 def test_grid_too_large_refused_before_allocating(tmp_path):
     out = tmp_path / "big.ply"
-    rc, _, err = run("evaluate", FIXTURES / "model_synthetic.json", "-o", out, "--grid", 6000,
-                     "--backend", "numpy")
+    rc, _, err = run(
+        "evaluate",
+        FIXTURES / "model_synthetic.json",
+        "-o",
+        out,
+        "--grid",
+        6000,
+        "--backend",
+        "numpy",
+    )
     assert rc == 2
     one_line_error(err, "GiB")
     assert not out.exists()
@@ -149,7 +186,7 @@ def test_grid_too_large_refused_before_allocating(tmp_path):
 def test_bad_model_file(tmp_path):
     p = tmp_path / "m.json"
     p.write_text('{"format": "neusoga-model", "version": 99}')
-    rc, _, err = run("evaluate", p, "-o", tmp_path / "o.ply")
+    _rc, _, err = run("evaluate", p, "-o", tmp_path / "o.ply")
     one_line_error(err, "newer")
 
 
@@ -162,7 +199,18 @@ def test_failed_evaluation_leaves_no_npy(tmp_path, monkeypatch):
 
     monkeypatch.setattr(NumpyBackend, "_grid_block", boom)
     out = tmp_path / "v.npy"
-    rc = main(["evaluate", str(FIXTURES / "model_synthetic.json"), "-o", str(out), "--grid", "16",
-               "--backend", "numpy", "--quiet"])
+    rc = main(
+        [
+            "evaluate",
+            str(FIXTURES / "model_synthetic.json"),
+            "-o",
+            str(out),
+            "--grid",
+            "16",
+            "--backend",
+            "numpy",
+            "--quiet",
+        ]
+    )
     assert rc == 2
     assert not out.exists() and list(tmp_path.iterdir()) == []

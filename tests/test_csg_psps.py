@@ -75,8 +75,9 @@ def test_psps_plateau_and_caps():
 
 def test_stack_field_reproduces_slices_on_plateau():
     square = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    st_ = Stack(axis=2, positions=[0.0, 0.1], spacing=0.1,
-                sheets=[Sheet([square]), Sheet([square * 0.5])])
+    st_ = Stack(
+        axis=2, positions=[0.0, 0.1], spacing=0.1, sheets=[Sheet([square]), Sheet([square * 0.5])]
+    )
     pts = np.array([[0.0, 0.0, 0.0], [0.4, 0.0, 0.0], [0.4, 0.0, 0.1], [0.0, 0.0, 0.05]])
     f = ref.stack_field(st_, pts, delta=0.01, n=2, tau=0.5)
     # slice 1 at w=0: inside; slice 2 at w=0.1 is half size: (0.4, 0) outside

@@ -75,8 +75,9 @@ def rotated_box():
 def recs(rotated_box):
     pts, _ = rotated_box
     return {
-        frame: reconstruct(pts, replace(PARAMS, frame=frame), grid=G, backend="numpy",
-                           show_progress=False)
+        frame: reconstruct(
+            pts, replace(PARAMS, frame=frame), grid=G, backend="numpy", show_progress=False
+        )
         for frame in ("axes", "pca")
     }
 
@@ -87,8 +88,12 @@ def _ious(model, inside_world):
     truth = inside_world(model.to_world(g.points())).reshape(g.shape)
     out = {}
     for mode in ("hull", "intersection", "vote"):
-        F = ref.consensus([parts[k] for k in ("side", "front", "top")],
-                          [parts[k] for k in ("x", "y", "z")], mode, model.params.eps)
+        F = ref.consensus(
+            [parts[k] for k in ("side", "front", "top")],
+            [parts[k] for k in ("x", "y", "z")],
+            mode,
+            model.params.eps,
+        )
         ours = F > 0.5
         out[mode] = float((ours & truth).sum() / (ours | truth).sum())
     return out
@@ -178,8 +183,7 @@ def test_pca_model_maps_and_round_trips(tmp_path):
     assert back.to_dict() == model.to_dict()
     be = get_backend("numpy")
     probe = np.random.default_rng(8).uniform(-1, 1, (2000, 3))
-    np.testing.assert_array_equal(be.evaluate_points(back, probe),
-                                  be.evaluate_points(model, probe))
+    np.testing.assert_array_equal(be.evaluate_points(back, probe), be.evaluate_points(model, probe))
     g = GridSpec.cube(24)
     np.testing.assert_array_equal(be.evaluate_grid(back, g), be.evaluate_grid(model, g))
     # a world point means the same in both

@@ -26,7 +26,9 @@ def test_point_formats_round_trip(pts, tmp_path):
     np.savetxt(tmp_path / "p.csv", pts, delimiter=",", header="x,y,z", comments="")
     trimesh.PointCloud(pts).export(tmp_path / "p.ply")
     for name in ("p.npy", "p.xyz", "p.txt", "p.csv"):
-        np.testing.assert_allclose(load_points(tmp_path / name), pts, rtol=0, atol=1e-15, err_msg=name)
+        np.testing.assert_allclose(
+            load_points(tmp_path / name), pts, rtol=0, atol=1e-15, err_msg=name
+        )
     # PLY stores float32 vertices
     np.testing.assert_allclose(load_points(tmp_path / "p.ply"), pts, rtol=0, atol=1e-6)
 

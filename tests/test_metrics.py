@@ -56,8 +56,9 @@ def test_boxes_iou_by_hand():
     # off by half a cell on the 1-unit overlap, so allow 0.015 (~4.5%)
     iou = volumetric_iou(b, a, resolution=64)
     assert iou == pytest.approx(4 / 12, abs=0.015)
-    analytic = volumetric_iou(b, a, resolution=64,
-                              truth_inside=lambda x: np.all(np.abs(x) < 1, axis=1))
+    analytic = volumetric_iou(
+        b, a, resolution=64, truth_inside=lambda x: np.all(np.abs(x) < 1, axis=1)
+    )
     assert analytic == pytest.approx(iou, abs=1e-9)  # parity agrees with the analytic test
 
 

@@ -25,7 +25,7 @@ def test_round_trip_reproduces_field_exactly(model, tmp_path):
     np.testing.assert_array_equal(be.evaluate_grid(again, grid), be.evaluate_grid(model, grid))
     assert json.loads(path.read_text()) == model.to_dict()
     for a in range(3):
-        for r1, r2 in zip(model.views[a].rings, again.views[a].rings):
+        for r1, r2 in zip(model.views[a].rings, again.views[a].rings, strict=False):
             np.testing.assert_array_equal(r1, r2)
 
 
@@ -42,15 +42,18 @@ def test_newer_version_refused(model, tmp_path):
         load_model(_write(tmp_path, d))
 
 
-@pytest.mark.parametrize("mutate, msg", [
-    (lambda d: d.pop("format"), "not a neusoga model"),
-    (lambda d: d.pop("stacks"), "malformed"),
-    (lambda d: d["params"].update(n=11), "smoothness order"),
-    (lambda d: d["params"].update(bogus=1), "unknown parameters"),
-    (lambda d: d["views"][0]["rings"].append([[0, 0], [1, 1]]), "malformed"),
-    (lambda d: d["stacks"][0].update(spacing=-1.0), "spacing"),
-    (lambda d: d["stacks"][1]["positions"].pop(), "positions"),
-])
+@pytest.mark.parametrize(
+    "mutate, msg",
+    [
+        (lambda d: d.pop("format"), "not a neusoga model"),
+        (lambda d: d.pop("stacks"), "malformed"),
+        (lambda d: d["params"].update(n=11), "smoothness order"),
+        (lambda d: d["params"].update(bogus=1), "unknown parameters"),
+        (lambda d: d["views"][0]["rings"].append([[0, 0], [1, 1]]), "malformed"),
+        (lambda d: d["stacks"][0].update(spacing=-1.0), "spacing"),
+        (lambda d: d["stacks"][1]["positions"].pop(), "positions"),
+    ],
+)
 def test_malformed_refused(model, tmp_path, mutate, msg):
     d = model.to_dict()
     mutate(d)

@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from neusoga_warp.observe import mask_to_rings, normalize, rasterize, rings_to_sheet_mask, slab_layout, solidify
+from neusoga_warp.observe import (
+    mask_to_rings,
+    normalize,
+    rasterize,
+    rings_to_sheet_mask,
+    slab_layout,
+    solidify,
+)
 from neusoga_warp.observe.contours import signed_area
 from neusoga_warp.observe.raster import pixel_centers
 
@@ -83,7 +90,9 @@ def test_solidify_keeps_solid_concavity():
     # an L-shaped dense region: nothing to close, radius stays small, corner kept
     c = pixel_centers(R)
     uu, vv = np.meshgrid(c, c, indexing="ij")
-    L = ((np.abs(uu) < 0.6) & (vv > -0.6) & (vv < 0.0)) | ((uu > -0.6) & (uu < 0.0) & (vv > -0.6) & (vv < 0.6))
+    L = ((np.abs(uu) < 0.6) & (vv > -0.6) & (vv < 0.0)) | (
+        (uu > -0.6) & (uu < 0.0) & (vv > -0.6) & (vv < 0.6)
+    )
     res = solidify(L)
     assert res.radius <= 2
     assert iou(res.mask, L) > 0.99

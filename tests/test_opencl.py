@@ -122,8 +122,14 @@ def test_missing_pyopencl_message():
         """
     )
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=120, check=False)
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr
     msg = [ln for ln in res.stdout.splitlines() if ln.startswith("MSG:")]
     assert len(msg) == 1
@@ -134,8 +140,14 @@ def test_missing_pyopencl_message():
 def test_import_does_not_load_pyopencl():
     code = "import sys, neusoga_warp, neusoga_warp.backends; print('pyopencl' in sys.modules)"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=120, check=True)
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=True,
+    )
     assert res.stdout.strip() == "False"
 
 

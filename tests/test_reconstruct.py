@@ -44,8 +44,12 @@ def reconstruction(request):
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
 def test_iou_and_watertight(reconstruction, mode):
     name, model, grid, parts, truth = reconstruction
-    F = ref.consensus([parts[k] for k in ("side", "front", "top")],
-                      [parts[k] for k in ("x", "y", "z")], mode, model.params.eps)
+    F = ref.consensus(
+        [parts[k] for k in ("side", "front", "top")],
+        [parts[k] for k in ("x", "y", "z")],
+        mode,
+        model.params.eps,
+    )
     ours = F > 0.5
     iou = (ours & truth).sum() / (ours | truth).sum()
     assert iou >= IOU_MIN[name][mode], f"{name}/{mode}: IoU {iou:.4f}"
@@ -59,7 +63,11 @@ def test_iou_and_watertight(reconstruction, mode):
 
 
 def test_default_field_is_parts_consensus(reconstruction):
-    name, model, grid, parts, truth = reconstruction
-    F = ref.consensus([parts[k] for k in ("side", "front", "top")],
-                      [parts[k] for k in ("x", "y", "z")], model.params.consensus, model.params.eps)
+    _name, model, _grid, parts, _truth = reconstruction
+    F = ref.consensus(
+        [parts[k] for k in ("side", "front", "top")],
+        [parts[k] for k in ("x", "y", "z")],
+        model.params.consensus,
+        model.params.eps,
+    )
     np.testing.assert_allclose(parts["field"], F.astype(np.float32), rtol=0, atol=1e-7)

@@ -16,7 +16,7 @@ def sphere_points(n=3000):
 
 def test_report_png(tmp_path):
     pytest.importorskip("matplotlib")
-    from neusoga_warp.report import make_report, pick_slices
+    from neusoga_warp.report import make_report
 
     out = tmp_path / "r.png"
     info = make_report(sphere_points(), out, grid=32, backend="numpy")
@@ -29,8 +29,12 @@ def test_pick_slices_spread():
     from neusoga_warp.model import Sheet, Stack
 
     sq = np.array([[0, 0], [1, 0], [1, 1.0]])
-    st = Stack(axis=0, positions=np.arange(10) * 0.1, spacing=0.1,
-               sheets=[Sheet([]) if i in (0, 9) else Sheet([sq]) for i in range(10)])
+    st = Stack(
+        axis=0,
+        positions=np.arange(10) * 0.1,
+        spacing=0.1,
+        sheets=[Sheet([]) if i in (0, 9) else Sheet([sq]) for i in range(10)],
+    )
     from neusoga_warp.report import pick_slices
 
     idx = pick_slices(st, 3)

@@ -21,8 +21,14 @@ def sparse_rectangle(n_pts, rng):
     side = t.astype(int)
     f = t - side
     x0, x1, y0, y1 = -0.45, 0.45, -0.45, 0.45
-    x = np.select([side == 0, side == 1, side == 2], [x0 + f * (x1 - x0), x1 + 0 * f, x1 - f * (x1 - x0)], x0)
-    y = np.select([side == 0, side == 1, side == 2], [y0 + 0 * f, y0 + f * (y1 - y0), y1 + 0 * f], y1 - f * (y1 - y0))
+    x = np.select(
+        [side == 0, side == 1, side == 2], [x0 + f * (x1 - x0), x1 + 0 * f, x1 - f * (x1 - x0)], x0
+    )
+    y = np.select(
+        [side == 0, side == 1, side == 2],
+        [y0 + 0 * f, y0 + f * (y1 - y0), y1 + 0 * f],
+        y1 - f * (y1 - y0),
+    )
     c = pixel_centers(R)
     uu, vv = np.meshgrid(c, c, indexing="ij")
     truth = (np.abs(uu) < 0.45) & (np.abs(vv) < 0.45)

@@ -39,6 +39,7 @@ def test_continuity_order_at_knots(n):
     evaluated H swamps the comparison, so orders 5..7 (n >= 6) are not checked
     this way.  Tolerance: 5% of the derivative's scale, far below the O(1) jump
     that a function only C^(k-1) shows (test_degree_n_derivative_jumps_at_a_knot)."""
+
     def one_sided(s0, order, step, sign):
         h = step * 2.0 / n  # in s units
         vals = H(s0 + sign * h * np.arange(order + 1), n)
@@ -49,8 +50,10 @@ def test_continuity_order_at_knots(n):
         for j in range(n + 1):
             s0 = -1.0 + 2.0 * j / n
             # Richardson extrapolation: removes the O(step) error of one-sided differences
-            d = {sg: 2 * one_sided(s0, order, step / 2, sg) - one_sided(s0, order, step, sg)
-                 for sg in (1, -1)}
+            d = {
+                sg: 2 * one_sided(s0, order, step / 2, sg) - one_sided(s0, order, step, sg)
+                for sg in (1, -1)
+            }
             scale = max(1.0, abs(d[1]), abs(d[-1]))
             assert abs(d[1] - d[-1]) <= 5e-2 * scale, (n, order, j, d)
 

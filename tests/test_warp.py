@@ -34,8 +34,9 @@ def _run_python(code: str, env_updates: dict, *, drop=()) -> subprocess.Complete
     for k in drop:
         env.pop(k, None)
     env.update(env_updates)
-    return subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.fixture(scope="module")
@@ -199,8 +200,9 @@ def test_thread_count_does_not_change_results(model):
 def test_memmap_output_chunked(model, tmp_path, cpu):
     grid = GridSpec.cube(40)
     ref = cpu.evaluate_grid(model, grid)
-    mm = np.lib.format.open_memmap(tmp_path / "f.npy", mode="w+", dtype=np.float32,
-                                   shape=grid.shape)
+    mm = np.lib.format.open_memmap(
+        tmp_path / "f.npy", mode="w+", dtype=np.float32, shape=grid.shape
+    )
     got = cpu.evaluate_grid(model, grid, out=mm, max_memory=1 << 20)
     assert got is mm
     mm.flush()
@@ -212,8 +214,9 @@ def test_point_parts_match_grid_parts(model, cpu):
     grid = GridSpec.cube(32)
     parts = cpu.evaluate_points(model, grid.points(), parts=True)
     for key, vol in parts.items():
-        np.testing.assert_allclose(vol.reshape(grid.shape), d[f"part_{key}"], rtol=0, atol=1e-4,
-                                   err_msg=key)
+        np.testing.assert_allclose(
+            vol.reshape(grid.shape), d[f"part_{key}"], rtol=0, atol=1e-4, err_msg=key
+        )
 
 
 # -- float32 details ---------------------------------------------------------------
@@ -225,8 +228,9 @@ def test_edge_vertical_in_float32_is_dropped(cpu):
     uv = np.random.default_rng(1234).uniform(-1, 1, (3000, 2))
     got = cpu.sheet_field(Sheet([ring]), uv, delta=2 / 256, n=2)
     assert np.all(np.isfinite(got))
-    np.testing.assert_allclose(got, ref.sheet_field([ring], uv, delta=2 / 256, n=2), rtol=0,
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        got, ref.sheet_field([ring], uv, delta=2 / 256, n=2), rtol=0, atol=1e-4
+    )
 
 
 @pytest.mark.parametrize("n", range(1, 9))

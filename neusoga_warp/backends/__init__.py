@@ -79,7 +79,10 @@ def _cuda_driver_present() -> bool:
     import ctypes.util
     import os
 
-    return os.path.exists("/proc/driver/nvidia/version") or ctypes.util.find_library("cuda") is not None
+    return (
+        os.path.exists("/proc/driver/nvidia/version")
+        or ctypes.util.find_library("cuda") is not None
+    )
 
 
 def _auto(device: str | None) -> Backend:
@@ -107,8 +110,8 @@ def _auto(device: str | None) -> Backend:
         except BackendUnavailable as exc:
             tried.append(f"{name}:{dev or 'default'} ({exc})")
             continue
-        be.auto_reason = "auto chose " + be.label + (
-            "; skipped " + "; ".join(tried) if tried else ""
+        be.auto_reason = (
+            "auto chose " + be.label + ("; skipped " + "; ".join(tried) if tried else "")
         )
         return be
     raise BackendUnavailable("no backend is usable: " + "; ".join(tried))

@@ -95,7 +95,9 @@ class Backend(abc.ABC):
     def _grid_block(self, prepared, model: Model, grid: GridSpec, mode: str, parts: bool):
         """Field (or dict of parts) on one grid block, each an array of grid.shape."""
 
-    def evaluate_points(self, model: Model, q, *, consensus: str | None = None, parts: bool = False):
+    def evaluate_points(
+        self, model: Model, q, *, consensus: str | None = None, parts: bool = False
+    ):
         """Field at (p, 3) *normalized* points; ``parts=True`` returns a dict of PART_NAMES."""
         mode = check_consensus(consensus or model.params.consensus)
         q = np.asarray(q, dtype=np.float64).reshape(-1, 3)

@@ -81,7 +81,7 @@ class NumpyBackend(Backend):
         if not parts:
             return field
         names = ("side", "front", "top", "x", "y", "z")
-        d = dict(zip(names, [*views, *vols]))
+        d = dict(zip(names, [*views, *vols], strict=False))
         d["field"] = field
         return d
 
@@ -115,7 +115,9 @@ class NumpyBackend(Backend):
         if parts or mode != "hull":
             for st in model.stacks:
                 a = st.axis
-                B = ref.psps_weights(grid.axis_coords(a), st.positions, st.spacing, tau=p.tau, n=p.n)
+                B = ref.psps_weights(
+                    grid.axis_coords(a), st.positions, st.spacing, tau=p.tau, n=p.n
+                )
                 vol = np.zeros(grid.shape)
                 for i, sheet in enumerate(st.sheets, start=1):
                     if not np.any(B[:, i] > 0.0) or sheet.empty:

@@ -260,8 +260,12 @@ class _Sheets:
     edge_counts: np.ndarray  # (S,) edges per sheet (0 = empty sheet)
 
     def args(self):
-        return (*self.bufs, np.int32(self.nbins), np.float32(self.bin_lo),
-                np.float32(self.bin_width))
+        return (
+            *self.bufs,
+            np.int32(self.nbins),
+            np.float32(self.bin_lo),
+            np.float32(self.bin_width),
+        )
 
 
 @dataclass
@@ -279,8 +283,9 @@ def edge_normals(edges: np.ndarray) -> np.ndarray:
     dy = e[:, 3] - e[:, 1]
     ln = np.hypot(dx, dy)
     ln = np.where(ln > 0, ln, 1.0)
-    return np.ascontiguousarray(np.stack([np.abs(dx) / ln, np.sign(dx) * dy / ln], axis=1),
-                                dtype=np.float32)
+    return np.ascontiguousarray(
+        np.stack([np.abs(dx) / ln, np.sign(dx) * dy / ln], axis=1), dtype=np.float32
+    )
 
 
 def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
@@ -294,7 +299,7 @@ def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
     n = int(np.prod(shape, dtype=np.int64))
     raw = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
     off = (-raw.ctypes.data) % align
-    return raw[off:off + n * dtype.itemsize].view(dtype).reshape(shape)
+    return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
 
 
 class OpenCLBackend(KernelCSG, Backend):
@@ -343,15 +348,25 @@ class OpenCLBackend(KernelCSG, Backend):
         for pi, plat in enumerate(plats):
             devs = _devices(cl, plat)
             if not devs:
-                infos.append(BackendInfo("opencl", f"opencl:{pi}", False,
-                                         f"platform {plat.name.strip()!r} has no devices"))
+                infos.append(
+                    BackendInfo(
+                        "opencl",
+                        f"opencl:{pi}",
+                        False,
+                        f"platform {plat.name.strip()!r} has no devices",
+                    )
+                )
             for di, dev in enumerate(devs):
-                infos.append(BackendInfo(
-                    "opencl", f"opencl:{pi}:{di}", True,
-                    f"{plat.name.strip()} / {dev.name.strip()} ({_type_name(cl, dev)}, "
-                    f"{dev.max_compute_units} compute units, "
-                    f"max buffer {dev.max_mem_alloc_size >> 20} MiB)",
-                ))
+                infos.append(
+                    BackendInfo(
+                        "opencl",
+                        f"opencl:{pi}:{di}",
+                        True,
+                        f"{plat.name.strip()} / {dev.name.strip()} ({_type_name(cl, dev)}, "
+                        f"{dev.max_compute_units} compute units, "
+                        f"max buffer {dev.max_mem_alloc_size >> 20} MiB)",
+                    )
+                )
         return infos
 
     # -- small helpers -------------------------------------------------------
@@ -366,8 +381,9 @@ class OpenCLBackend(KernelCSG, Backend):
         host = np.ascontiguousarray(host)
         if host.nbytes == 0:
             host = np.zeros(1, dtype=host.dtype)
-        return cl.Buffer(self.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                         hostbuf=host)
+        return cl.Buffer(
+            self.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=host
+        )
 
     def _out(self, nbytes: int):
         cl = self._cl
@@ -389,15 +405,17 @@ class OpenCLBackend(KernelCSG, Backend):
             )
         if host.size == 0:
             return host, self._out(4)
-        return host, cl.Buffer(self.ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
-                               hostbuf=host)
+        return host, cl.Buffer(
+            self.ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=host
+        )
 
     def _sync(self, host, buf):
         """Make the kernels' writes to a `_host_out` buffer visible in ``host`` (blocking)."""
         if host.size:
             cl = self._cl
-            mapped, _ = cl.enqueue_map_buffer(self.queue, buf, cl.map_flags.READ, 0, host.shape,
-                                              host.dtype, is_blocking=True)
+            mapped, _ = cl.enqueue_map_buffer(
+                self.queue, buf, cl.map_flags.READ, 0, host.shape, host.dtype, is_blocking=True
+            )
             if mapped.__array_interface__["data"][0] != host.__array_interface__["data"][0]:
                 host[...] = mapped  # the implementation kept its own copy (e.g. a GPU)
             mapped.base.release(self.queue)
@@ -441,8 +459,9 @@ class OpenCLBackend(KernelCSG, Backend):
     def transition(self, s, n):
         n = check_order(n)
         s = self._f32(s)
-        out = self._elementwise("k_transition", s.size, self._buf(s.ravel()), np.int32(s.size),
-                                np.int32(n))
+        out = self._elementwise(
+            "k_transition", s.size, self._buf(s.ravel()), np.int32(s.size), np.int32(n)
+        )
         return self._read(out, s.shape)
 
     def _csg(self, op, a, *arrays):
@@ -452,8 +471,14 @@ class OpenCLBackend(KernelCSG, Backend):
         while len(flat) < 3:
             flat.append(flat[0])
         count = flat[0].size
-        out = self._elementwise("k_csg", count, *(self._buf(f) for f in flat), np.int32(count),
-                                np.float32(a), np.int32(op))
+        out = self._elementwise(
+            "k_csg",
+            count,
+            *(self._buf(f) for f in flat),
+            np.int32(count),
+            np.float32(a),
+            np.int32(op),
+        )
         return self._read(out, shape)
 
     def sheet_field(self, sheet: Sheet, uv, *, delta, n):
@@ -462,9 +487,16 @@ class OpenCLBackend(KernelCSG, Backend):
             raise NeusogaError(f"delta must be > 0, got {delta}")
         uv = self._f32(uv).reshape(-1, 2)
         sh = self._pack_sheets([sheet], delta)
-        out = self._elementwise("k_sheet_points", len(uv), *sh.args(), np.int32(0),
-                                self._buf(uv), np.int32(len(uv)), np.float32(1.0 / delta),
-                                np.int32(n))
+        out = self._elementwise(
+            "k_sheet_points",
+            len(uv),
+            *sh.args(),
+            np.int32(0),
+            self._buf(uv),
+            np.int32(len(uv)),
+            np.float32(1.0 / delta),
+            np.int32(n),
+        )
         return self._read(out, (len(uv),))
 
     def _pairs(self, w, K, m0, spacing, h, n):
@@ -473,8 +505,19 @@ class OpenCLBackend(KernelCSG, Backend):
         cnt = len(w)
         ok, ow = self._out(4 * cnt), self._out(8 * cnt)
         if cnt:
-            self._run("k_psps_pairs", (cnt,), self._buf(w), np.int32(cnt), np.int32(K),
-                      np.float32(m0), np.float32(spacing), np.float32(h), np.int32(n), ok, ow)
+            self._run(
+                "k_psps_pairs",
+                (cnt,),
+                self._buf(w),
+                np.int32(cnt),
+                np.int32(K),
+                np.float32(m0),
+                np.float32(spacing),
+                np.float32(h),
+                np.int32(n),
+                ok,
+                ow,
+            )
         return self._read(ok, (cnt,), np.int32), self._read(ow, (cnt, 2))
 
     def psps_support(self, stack: Stack, w, *, n, tau):
@@ -495,17 +538,34 @@ class OpenCLBackend(KernelCSG, Backend):
         sh = self._pack_sheets(stack.sheets, delta)
         K = len(stack.sheets)
         out = self._elementwise(
-            "k_stack_points", len(pts), *sh.args(), np.int32(0), np.int32(K),
-            np.float32(stack.first_knot), np.float32(stack.spacing),
-            np.float32(tau * stack.spacing / 2), np.int32(stack.axis), self._buf(pts),
-            np.int32(len(pts)), np.float32(1.0 / delta), np.int32(n))
+            "k_stack_points",
+            len(pts),
+            *sh.args(),
+            np.int32(0),
+            np.int32(K),
+            np.float32(stack.first_knot),
+            np.float32(stack.spacing),
+            np.float32(tau * stack.spacing / 2),
+            np.int32(stack.axis),
+            self._buf(pts),
+            np.int32(len(pts)),
+            np.float32(1.0 / delta),
+            np.int32(n),
+        )
         return self._read(out, (len(pts),))
 
     # -- model level ----------------------------------------------------------
     def _prepare(self, model: Model) -> _Prepared:
         pk = pack_model(model)
-        sheets = self._sheets(pk.edges, pk.sheet_edge_start, pk.bin_start, pk.bin_edges,
-                              pk.nbins, pk.bin_lo, pk.bin_width)
+        sheets = self._sheets(
+            pk.edges,
+            pk.sheet_edge_start,
+            pk.bin_start,
+            pk.bin_edges,
+            pk.nbins,
+            pk.bin_lo,
+            pk.bin_width,
+        )
         stack_i = np.concatenate([pk.stack_first, pk.stack_count]).astype(np.int32)
         stack_f = np.concatenate([pk.stack_m0, pk.stack_spacing, pk.stack_h]).astype(np.float32)
         return _Prepared(pk, sheets, self._buf(stack_i), self._buf(stack_f))
@@ -517,17 +577,29 @@ class OpenCLBackend(KernelCSG, Backend):
         field = np.empty(total, np.float32)
         extra = np.empty((6, total), np.float32) if parts else None
         for c0 in range(0, total, POINT_CHUNK):
-            c = q32[c0:c0 + POINT_CHUNK]
+            c = q32[c0 : c0 + POINT_CHUNK]
             cnt = len(c)
             out = self._out(4 * cnt)
             outp = self._out(4 * 6 * cnt if parts else 4)
-            self._run("k_model_points", (cnt,), *prepared.sheets.args(), prepared.stack_i,
-                      prepared.stack_f, self._buf(c), np.int32(cnt), np.float32(1.0 / pk.delta),
-                      np.int32(pk.n), np.float32(pk.eps), np.int32(CONSENSUS_CODES[mode]),
-                      np.int32(bool(parts)), out, outp)
-            field[c0:c0 + cnt] = self._read(out, (cnt,))
+            self._run(
+                "k_model_points",
+                (cnt,),
+                *prepared.sheets.args(),
+                prepared.stack_i,
+                prepared.stack_f,
+                self._buf(c),
+                np.int32(cnt),
+                np.float32(1.0 / pk.delta),
+                np.int32(pk.n),
+                np.float32(pk.eps),
+                np.int32(CONSENSUS_CODES[mode]),
+                np.int32(bool(parts)),
+                out,
+                outp,
+            )
+            field[c0 : c0 + cnt] = self._read(out, (cnt,))
             if parts:
-                extra[:, c0:c0 + cnt] = self._read(outp, (6, cnt))
+                extra[:, c0 : c0 + cnt] = self._read(outp, (6, cnt))
         if not parts:
             return field
         d = dict(zip(("side", "front", "top", "x", "y", "z"), extra, strict=True))
@@ -544,9 +616,12 @@ class OpenCLBackend(KernelCSG, Backend):
         rows = self._grid_rows(grid, parts)
         if rows >= grid.shape[0]:
             return self._grid_device_block(prepared, grid, mode, parts)
-        blocks = [self._grid_device_block(prepared, grid.slab(i, min(i + rows, grid.shape[0])),
-                                          mode, parts)
-                  for i in range(0, grid.shape[0], rows)]
+        blocks = [
+            self._grid_device_block(
+                prepared, grid.slab(i, min(i + rows, grid.shape[0])), mode, parts
+            )
+            for i in range(0, grid.shape[0], rows)
+        ]
         if parts:
             return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
         return np.concatenate(blocks)
@@ -575,8 +650,9 @@ class OpenCLBackend(KernelCSG, Backend):
             if need_vols:
                 K = int(pk.stack_count[a])
                 first = int(pk.stack_first[a])
-                k, wt = self._pairs(coords[a], K, pk.stack_m0[a], pk.stack_spacing[a],
-                                    pk.stack_h[a], pk.n)
+                k, wt = self._pairs(
+                    coords[a], K, pk.stack_m0[a], pk.stack_spacing[a], pk.stack_h[a], pk.n
+                )
                 where = {}
                 for j in range(2):
                     i = k + j  # PSPS index 0..K+1; sheets are 1..K
@@ -593,10 +669,20 @@ class OpenCLBackend(KernelCSG, Backend):
             plane = self._out(4 * len(ids) * nu * nv)
             vec = self.vectorize and nv % 8 == 0
             gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ids)), vec)
-            self._run("k_sheet_plane8" if vec else "k_sheet_plane", gs, *sh.args(),
-                      self._buf(np.asarray(ids, np.int32)), cbufs[ua], np.int32(nu),
-                      cbufs[va], np.int32(nv), np.float32(1.0 / pk.delta), np.int32(pk.n),
-                      plane, lsize=ls)
+            self._run(
+                "k_sheet_plane8" if vec else "k_sheet_plane",
+                gs,
+                *sh.args(),
+                self._buf(np.asarray(ids, np.int32)),
+                cbufs[ua],
+                np.int32(nu),
+                cbufs[va],
+                np.int32(nv),
+                np.float32(1.0 / pk.delta),
+                np.int32(pk.n),
+                plane,
+                lsize=ls,
+            )
             planes.append(plane)
             slots.append(self._buf(slot))
             wts.append(self._buf(np.ascontiguousarray(wt, np.float32)))
@@ -606,8 +692,20 @@ class OpenCLBackend(KernelCSG, Backend):
         gs, ls = self._lsize((nz // 8 if vec else nz, ny, nx), vec)
         kname = ("k_grid_voxels8_" if vec else "k_grid_voxels_") + mode
         kname += "_parts" if parts else ""
-        self._run(kname, gs, *planes, *slots, *wts, np.int32(nx), np.int32(ny), np.int32(nz),
-                  np.float32(pk.eps), out, outp, lsize=ls)
+        self._run(
+            kname,
+            gs,
+            *planes,
+            *slots,
+            *wts,
+            np.int32(nx),
+            np.int32(ny),
+            np.int32(nz),
+            np.float32(pk.eps),
+            out,
+            outp,
+            lsize=ls,
+        )
         self._sync(field, out)
         if not parts:
             return field

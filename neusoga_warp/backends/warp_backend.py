@@ -225,8 +225,14 @@ class WarpBackend(KernelCSG, Backend):
     # for K <= 64, ny, nz >= 64), rounded up.
     working_bytes_per_voxel = 24
 
-    def __init__(self, device: str | None = None, *, threads: int | None = None,
-                 grid_path: str = "separable", verbose: bool = False):
+    def __init__(
+        self,
+        device: str | None = None,
+        *,
+        threads: int | None = None,
+        grid_path: str = "separable",
+        verbose: bool = False,
+    ):
         if grid_path not in ("separable", "direct"):
             raise NeusogaError(f"grid_path must be 'separable' or 'direct', got {grid_path!r}")
         wp = _ensure_warp(verbose)
@@ -256,8 +262,11 @@ class WarpBackend(KernelCSG, Backend):
             wp = _ensure_warp()
         except BackendUnavailable as exc:
             return [BackendInfo("warp", "-", False, str(exc))]
-        infos = [BackendInfo("warp", "cpu", True,
-                             f"warp {wp.config.version}, {_thread_count(None)} CPU threads")]
+        infos = [
+            BackendInfo(
+                "warp", "cpu", True, f"warp {wp.config.version}, {_thread_count(None)} CPU threads"
+            )
+        ]
         if wp.is_cuda_available():
             for i in range(wp.get_cuda_device_count()):
                 d = wp.get_device(f"cuda:{i}")
@@ -277,8 +286,10 @@ class WarpBackend(KernelCSG, Backend):
                     t0 = time.perf_counter()
                     self._wp.load_module(warp_field, device=self._dev)
                     self.compile_seconds = time.perf_counter() - t0
-                    msg = (f"warp kernels ready on {self.device} in {self.compile_seconds:.2f} s "
-                           f"(compile or cache load; {self.cache_note})")
+                    msg = (
+                        f"warp kernels ready on {self.device} in {self.compile_seconds:.2f} s "
+                        f"(compile or cache load; {self.cache_note})"
+                    )
                     log.info(msg)
                     if self.verbose:
                         print(msg, file=sys.stderr)
@@ -313,8 +324,9 @@ class WarpBackend(KernelCSG, Backend):
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="neusoga-warp")
         futs = [
-            self._pool.submit(wp.launch, kernel, dim=n, inputs=inputs_at(off), outputs=outputs,
-                              device=self._dev)
+            self._pool.submit(
+                wp.launch, kernel, dim=n, inputs=inputs_at(off), outputs=outputs, device=self._dev
+            )
             for off, n in ranges
         ]
         for f in futs:
@@ -337,8 +349,12 @@ class WarpBackend(KernelCSG, Backend):
         wp = self._wp
         if self._dev.is_cpu:
             host = np.empty(shape, dtype=np.float32)
-            return host, wp.array(host.reshape(-1) if len(shape) == 1 else host, dtype=wp.float32,
-                                  device=self._dev, copy=False)
+            return host, wp.array(
+                host.reshape(-1) if len(shape) == 1 else host,
+                dtype=wp.float32,
+                device=self._dev,
+                copy=False,
+            )
         return None, wp.empty(shape, dtype=wp.float32, device=self._dev)
 
     @staticmethod
@@ -391,10 +407,20 @@ class WarpBackend(KernelCSG, Backend):
     def _prepare(self, model: Model) -> _Prepared:
         pk = pack_model(model)
         keep: list = []
-        ss = self._sheet_set(pk.edges, pk.bin_start, pk.bin_edges, pk.nbins, pk.bin_lo,
-                             pk.bin_width, pk.delta, pk.n, keep)
-        st = self._stack_set(pk.stack_first, pk.stack_count, pk.stack_m0, pk.stack_spacing,
-                             pk.stack_h)
+        ss = self._sheet_set(
+            pk.edges,
+            pk.bin_start,
+            pk.bin_edges,
+            pk.nbins,
+            pk.bin_lo,
+            pk.bin_width,
+            pk.delta,
+            pk.n,
+            keep,
+        )
+        st = self._stack_set(
+            pk.stack_first, pk.stack_count, pk.stack_m0, pk.stack_spacing, pk.stack_h
+        )
         nonempty = np.diff(pk.sheet_edge_start) > 0
         return _Prepared(pk, ss, st, nonempty, keep)
 
@@ -427,8 +453,12 @@ class WarpBackend(KernelCSG, Backend):
         while len(devs) < 3:
             devs.append(devs[0])
         host, out = self._out((int(np.prod(shape, dtype=np.int64)),))
-        self._launch(self.kernels.csg_kernel, out.shape[0],
-                     lambda _o: [op, devs[0], devs[1], devs[2], float(a)], [out])
+        self._launch(
+            self.kernels.csg_kernel,
+            out.shape[0],
+            lambda _o: [op, devs[0], devs[1], devs[2], float(a)],
+            [out],
+        )
         return self._host(host, out).reshape(shape)
 
     def sheet_field(self, sheet: Sheet, uv, *, delta, n):
@@ -454,8 +484,9 @@ class WarpBackend(KernelCSG, Backend):
         ss, st = self._single_stack(stack, delta, n, tau, keep)
         p_d = self._to_device(pts, self._wp.vec3)
         host, out = self._out((len(pts),))
-        self._launch(self.kernels.stack_points_kernel, len(pts),
-                     lambda _o: [ss, st, stack.axis, p_d], [out])
+        self._launch(
+            self.kernels.stack_points_kernel, len(pts), lambda _o: [ss, st, stack.axis, p_d], [out]
+        )
         return self._host(host, out)
 
     def psps_support(self, stack: Stack, w, *, n, tau):
@@ -465,11 +496,17 @@ class WarpBackend(KernelCSG, Backend):
         w_d, _ = self._f32(w)
         p = w_d.shape[0]
         out = wp.empty(p, dtype=wp.vec2i, device=self._dev)
-        m0, spacing, h = (float(np.float32(x)) for x in
-                          (stack.first_knot, stack.spacing, tau * stack.spacing / 2.0))
-        wp.launch(self.kernels.psps_support_kernel, dim=p,
-                  inputs=[w_d, m0, spacing, h, len(stack.sheets), n],
-                  outputs=[out], device=self._dev)
+        m0, spacing, h = (
+            float(np.float32(x))
+            for x in (stack.first_knot, stack.spacing, tau * stack.spacing / 2.0)
+        )
+        wp.launch(
+            self.kernels.psps_support_kernel,
+            dim=p,
+            inputs=[w_d, m0, spacing, h, len(stack.sheets), n],
+            outputs=[out],
+            device=self._dev,
+        )
         return out.numpy().astype(np.int32).reshape(p, 2)
 
     # -- model level --------------------------------------------------------
@@ -495,8 +532,10 @@ class WarpBackend(KernelCSG, Backend):
         if nx > 1 and nx * ny * nz > MAX_BLOCK_VOXELS:
             # keep flat kernel indices in int32: evaluate in x sub-slabs
             rows = max(1, MAX_BLOCK_VOXELS // (ny * nz))
-            blocks = [self._grid_block(prepared, model, grid.slab(i0, min(nx, i0 + rows)), mode,
-                                       parts) for i0 in range(0, nx, rows)]
+            blocks = [
+                self._grid_block(prepared, model, grid.slab(i0, min(nx, i0 + rows)), mode, parts)
+                for i0 in range(0, nx, rows)
+            ]
             if parts:
                 return {k: np.concatenate([b[k] for b in blocks]) for k in PART_NAMES}
             return np.concatenate(blocks)
@@ -511,8 +550,12 @@ class WarpBackend(KernelCSG, Backend):
         eps = float(model.params.eps)
         host, out = self._out((grid.size,))
         ss, st = prepared.sheets, prepared.stacks
-        self._launch(wf.field_grid_direct_kernel, grid.size,
-                     lambda o: [ss, st, xs, ys, zs, o, code, eps], [out])
+        self._launch(
+            wf.field_grid_direct_kernel,
+            grid.size,
+            lambda o: [ss, st, xs, ys, zs, o, code, eps],
+            [out],
+        )
         return self._host(host, out).reshape(grid.shape)
 
     def _axis_planes(self, prepared: _Prepared, axis: int, coords, need_stacks):
@@ -532,10 +575,20 @@ class WarpBackend(KernelCSG, Backend):
         if need_stacks:
             knot = wp.empty(n_w, dtype=wp.int32, device=self._dev)
             weights = wp.empty(n_w, dtype=wp.vec2, device=self._dev)
-            wp.launch(wf.psps_pairs_kernel, dim=n_w,
-                      inputs=[coords[axis], float(pk.stack_m0[axis]),
-                              float(pk.stack_spacing[axis]), float(pk.stack_h[axis]), K, pk.n],
-                      outputs=[knot, weights], device=self._dev)
+            wp.launch(
+                wf.psps_pairs_kernel,
+                dim=n_w,
+                inputs=[
+                    coords[axis],
+                    float(pk.stack_m0[axis]),
+                    float(pk.stack_spacing[axis]),
+                    float(pk.stack_h[axis]),
+                    K,
+                    pk.n,
+                ],
+                outputs=[knot, weights],
+                device=self._dev,
+            )
             k = knot.numpy().astype(np.int64)
             b = weights.numpy()
             slot_of = np.ones(K + 2, dtype=np.int64)
@@ -556,8 +609,13 @@ class WarpBackend(KernelCSG, Backend):
         vchunk = nv if self._dev.is_cpu else 1
         total = len(slot_sheet) * nu * ((nv + vchunk - 1) // vchunk)
         ss = prepared.sheets
-        self._launch(wf.sheet_planes_kernel, total,
-                     lambda o: [ss, slots_d, us, vs, vchunk, o], [planes], cost=vchunk)
+        self._launch(
+            wf.sheet_planes_kernel,
+            total,
+            lambda o: [ss, slots_d, us, vs, vchunk, o],
+            [planes],
+            cost=vchunk,
+        )
         return planes, taps_d, weights
 
     def _grid_separable(self, prepared: _Prepared, model: Model, grid: GridSpec, mode, parts):
@@ -576,12 +634,18 @@ class WarpBackend(KernelCSG, Backend):
         eps = float(model.params.eps)
         if not parts:
             host, out = self._out((grid.size,))
-            self._launch(wf.consensus_grid_kernel, threads, lambda o: [gp, o, code, eps], [out],
-                         cost=gp.zchunk)
+            self._launch(
+                wf.consensus_grid_kernel,
+                threads,
+                lambda o: [gp, o, code, eps],
+                [out],
+                cost=gp.zchunk,
+            )
             return self._host(host, out).reshape(grid.shape)
         host, out = self._out((len(PART_NAMES), grid.size))
-        self._launch(wf.parts_grid_kernel, threads, lambda o: [gp, o, code, eps], [out],
-                     cost=gp.zchunk)
+        self._launch(
+            wf.parts_grid_kernel, threads, lambda o: [gp, o, code, eps], [out], cost=gp.zchunk
+        )
         res = self._host(host, out)
         return {k: res[c].reshape(grid.shape) for c, k in enumerate(PART_NAMES)}
 

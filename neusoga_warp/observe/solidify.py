@@ -114,7 +114,7 @@ def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
     """Remove 8-connected components smaller than ``min_area`` pixels."""
     if min_area <= 1 or not mask.any():
         return mask
-    lab, nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
     sizes = np.bincount(lab.ravel())
     keep = sizes >= min_area
     keep[0] = False
@@ -200,5 +200,5 @@ def solidify(
                     best = rr
                     break
     solid, _ = close_fill(big, best, dist_out)
-    solid = drop_small(solid[pad:pad + R0, pad:pad + R1], min_area_px)
+    solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
     return SolidifyResult(solid, best, tried)

@@ -5,8 +5,8 @@ against these functions (through the checked-in fixtures), never the other
 way round.
 """
 
-from .csg import complement, s_abs, soft_max, soft_median, soft_min
 from .consensus import CONSENSUS_MODES, consensus
+from .csg import complement, s_abs, soft_max, soft_median, soft_min
 from .psps import psps_knots, psps_support, psps_weights, stack_field
 from .sheet import sheet_edges, sheet_field
 from .transition import H, ff_recursive

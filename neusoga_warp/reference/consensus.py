@@ -12,9 +12,7 @@ CONSENSUS_CODES = {name: i for i, name in enumerate(CONSENSUS_MODES)}
 
 def check_consensus(mode: str) -> str:
     if mode not in CONSENSUS_MODES:
-        raise ValueError(
-            f"consensus must be one of {', '.join(CONSENSUS_MODES)}, got {mode!r}"
-        )
+        raise ValueError(f"consensus must be one of {', '.join(CONSENSUS_MODES)}, got {mode!r}")
     return mode
 
 

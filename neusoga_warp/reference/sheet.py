@@ -64,8 +64,10 @@ def sheet_field(rings_or_edges, uv, *, delta: float, n: int = 2) -> np.ndarray:
     """
     if delta <= 0:
         raise ValueError(f"delta must be > 0, got {delta}")
-    if isinstance(rings_or_edges, np.ndarray) and rings_or_edges.ndim == 2 and (
-        rings_or_edges.shape[1] == 4
+    if (
+        isinstance(rings_or_edges, np.ndarray)
+        and rings_or_edges.ndim == 2
+        and (rings_or_edges.shape[1] == 4)
     ):
         edges = rings_or_edges.astype(np.float64)
     else:
@@ -81,7 +83,7 @@ def sheet_field(rings_or_edges, uv, *, delta: float, n: int = 2) -> np.ndarray:
     us = uv[order, 0]
     lo = np.searchsorted(us, np.minimum(edges[:, 0], edges[:, 2]) - delta, side="left")
     hi = np.searchsorted(us, np.maximum(edges[:, 0], edges[:, 2]) + delta, side="right")
-    for edge, a, b in zip(edges, lo, hi):
+    for edge, a, b in zip(edges, lo, hi, strict=False):
         if b <= a:
             continue
         idx = order[a:b]
