@@ -6,7 +6,6 @@ result = reconstruct(points, Params(), grid=256)  # + field + marching cubes
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Callable
@@ -151,11 +150,10 @@ def observe_plane(
 def default_workers() -> int:
     """Worker processes for the per-image observation work.
 
-    ``NEUSOGA_WORKERS`` if set, else the usable cores that are idle now
-    (cores minus the 1-minute load average, plus this process, at least 1): on
-    a shared machine whose cores are busy a pool only adds overhead (measured:
-    2 workers on 2 cores at load 4 took 1.1x the serial time).  The result does
-    not depend on the number of workers.
+    ``NEUSOGA_WORKERS`` if set, else the usable cores.  The result does not
+    depend on the number of workers.  (An earlier version subtracted the load
+    average; that made the choice depend on this process's own recent work
+    and was dropped: oversubscribed machines can set ``NEUSOGA_WORKERS=1``.)
     """
     env = os.environ.get("NEUSOGA_WORKERS")
     if env:
@@ -164,14 +162,9 @@ def default_workers() -> int:
         except ValueError:
             raise NeusogaError(f"NEUSOGA_WORKERS must be an integer, got {env!r}") from None
     try:
-        cores = len(os.sched_getaffinity(0))
+        return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    try:
-        idle = cores - os.getloadavg()[0]
-    except OSError:
-        idle = cores
-    return int(max(1, min(cores, math.floor(idle + 1.0))))
+        return max(1, os.cpu_count() or 1)
 
 
 def _pool(workers: int):
