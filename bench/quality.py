@@ -53,7 +53,9 @@ OURS = ("hull", "intersection", "vote")
 PEERS = ("poisson", "poisson_trim", "bpa", "alpha")
 PEER_HINT = 'not installed: pip install "neusoga-warp[bench]"'
 CONDITIONS = ("clean", "gauss", "outliers", "nonuniform")
-SYNTHETIC = ("sphere", "box", "torus", "l_block", "two_boxes")
+#: synthetic solids (tests/synthetic.py), prefixed so they never clash with a
+#: shared mesh of the same name (the shared data has a torus too)
+SYNTHETIC = ("syn-sphere", "syn-box", "syn-torus", "syn-l_block", "syn-two_boxes")
 
 
 # -- ground truths ----------------------------------------------------------
@@ -67,6 +69,7 @@ def synthetic_sdf(name):
     """Signed distance (negative inside) of the tests/synthetic.py solid ``name``."""
     from synthetic import SHAPES  # noqa: F401  (same parameters as below)
 
+    name = name.removeprefix("syn-")
     if name == "sphere":
         return lambda x: np.linalg.norm(x, axis=-1) - 0.8
     if name == "torus":
