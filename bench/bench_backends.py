@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -222,32 +221,10 @@ def cold_compile_seconds() -> float | None:
 
 
 def machine_info() -> dict:
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    info = {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-    }
-    try:
-        import warp
+    """The same machine description as ``neusoga bench`` (CPU, cores, memory, GPUs, versions)."""
+    from neusoga_warp.benchmark import machine_info as _machine_info
 
-        info["warp"] = warp.config.version
-    except Exception:
-        pass
-    try:
-        info["loadavg"] = os.getloadavg()
-    except OSError:
-        pass
-    return info
+    return _machine_info()
 
 
 def fmt(x, spec):
