@@ -171,12 +171,10 @@ def run_ours(points, grid, params, backend):
     t0 = time.perf_counter()
     parts = backend.evaluate_grid(model, g, parts=True)
     t_field = time.perf_counter() - t0
-    views = [parts[k] for k in ("side", "front", "top")]
-    vols = [parts[k] for k in ("x", "y", "z")]
     out = {}
     for mode in OURS:
         t0 = time.perf_counter()
-        F = ref.consensus(views, vols, mode, model.params.eps)
+        F = ref.consensus_from_parts(parts, mode, model.params.eps)
         try:
             mesh, err = (
                 mesh_from_field(F, g, model.center, model.scale, rotation=model.rotation),

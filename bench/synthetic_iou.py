@@ -21,6 +21,7 @@ from synthetic import SHAPES
 from neusoga_warp import reference as ref
 from neusoga_warp.backends import get_backend
 from neusoga_warp.grid import GridSpec
+from neusoga_warp.metrics import mask_iou
 from neusoga_warp.model import Params
 from neusoga_warp.pipeline import build_model
 
@@ -47,14 +48,8 @@ def main(argv=None):
         truth = inside(model.to_world(grid.points())).reshape(grid.shape)
         row = []
         for mode in MODES:
-            F = ref.consensus(
-                [parts[k] for k in ("side", "front", "top")],
-                [parts[k] for k in ("x", "y", "z")],
-                mode,
-                model.params.eps,
-            )
-            o = F > 0.5
-            row.append(f"{(o & truth).sum() / (o | truth).sum():.3f}")
+            F = ref.consensus_from_parts(parts, mode, model.params.eps)
+            row.append(f"{mask_iou(F > 0.5, truth):.3f}")
         print(f"| {name} | " + " | ".join(row) + f" | {tb:.1f} |")
 
 

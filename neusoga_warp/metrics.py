@@ -46,6 +46,7 @@ __all__ = [
     "compare_meshes",
     "diagonal",
     "inside_parity",
+    "mask_iou",
     "sample_with_normals",
     "volumetric_iou",
 ]
@@ -126,6 +127,13 @@ def chamfer_fscore(
         c2 = np.abs(np.sum(Nt * Np[i_tp], axis=1))
         out["normal_consistency"] = float(0.5 * (np.nanmean(c1) + np.nanmean(c2)))
     return out
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two boolean arrays of the same shape."""
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 1.0
 
 
 def inside_parity(mesh, lo, hi, res: int) -> np.ndarray:

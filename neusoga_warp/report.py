@@ -133,13 +133,11 @@ def make_report(
     model = build_model(points, params)
     g = GridSpec.cube(grid)
     parts = get_backend(backend).evaluate_grid(model, g, parts=True)
-    views = [parts[k] for k in ("side", "front", "top")]
-    vols = [parts[k] for k in ("x", "y", "z")]
 
     def mesh_of(mode):
         try:
             return mesh_from_field(
-                ref.consensus(views, vols, mode, params.eps),
+                ref.consensus_from_parts(parts, mode, params.eps),
                 g,
                 model.center,
                 model.scale,

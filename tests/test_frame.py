@@ -30,6 +30,7 @@ from neusoga_warp.csg import csg, model_field
 from neusoga_warp.errors import NeusogaError
 from neusoga_warp.grid import GridSpec
 from neusoga_warp.mesh import mesh_from_field
+from neusoga_warp.metrics import mask_iou
 from neusoga_warp.model import Model, Params, load_model, save_model
 from neusoga_warp.observe import normalize, pca_frame
 from neusoga_warp.pipeline import build_model, reconstruct
@@ -88,14 +89,8 @@ def _ious(model, inside_world):
     truth = inside_world(model.to_world(g.points())).reshape(g.shape)
     out = {}
     for mode in ("hull", "intersection", "vote"):
-        F = ref.consensus(
-            [parts[k] for k in ("side", "front", "top")],
-            [parts[k] for k in ("x", "y", "z")],
-            mode,
-            model.params.eps,
-        )
-        ours = F > 0.5
-        out[mode] = float((ours & truth).sum() / (ours | truth).sum())
+        F = ref.consensus_from_parts(parts, mode, model.params.eps)
+        out[mode] = mask_iou(F > 0.5, truth)
     return out
 
 

@@ -15,6 +15,7 @@ from neusoga_warp import reference as ref
 from neusoga_warp.backends import get_backend
 from neusoga_warp.grid import GridSpec
 from neusoga_warp.mesh import mesh_from_field
+from neusoga_warp.metrics import mask_iou
 from neusoga_warp.model import Params
 from neusoga_warp.pipeline import build_model
 
@@ -44,14 +45,9 @@ def reconstruction(request):
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
 def test_iou_and_watertight(reconstruction, mode):
     name, model, grid, parts, truth = reconstruction
-    F = ref.consensus(
-        [parts[k] for k in ("side", "front", "top")],
-        [parts[k] for k in ("x", "y", "z")],
-        mode,
-        model.params.eps,
-    )
+    F = ref.consensus_from_parts(parts, mode, model.params.eps)
     ours = F > 0.5
-    iou = (ours & truth).sum() / (ours | truth).sum()
+    iou = mask_iou(ours, truth)
     assert iou >= IOU_MIN[name][mode], f"{name}/{mode}: IoU {iou:.4f}"
     mesh = mesh_from_field(F, grid, model.center, model.scale)
     assert mesh.is_watertight, f"{name}/{mode}: mesh not watertight"
@@ -64,10 +60,5 @@ def test_iou_and_watertight(reconstruction, mode):
 
 def test_default_field_is_parts_consensus(reconstruction):
     _name, model, _grid, parts, _truth = reconstruction
-    F = ref.consensus(
-        [parts[k] for k in ("side", "front", "top")],
-        [parts[k] for k in ("x", "y", "z")],
-        model.params.consensus,
-        model.params.eps,
-    )
+    F = ref.consensus_from_parts(parts, model.params.consensus, model.params.eps)
     np.testing.assert_allclose(parts["field"], F.astype(np.float32), rtol=0, atol=1e-7)

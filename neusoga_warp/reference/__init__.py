@@ -5,7 +5,7 @@ against these functions (through the checked-in fixtures), never the other
 way round.
 """
 
-from .consensus import CONSENSUS_MODES, consensus
+from .consensus import CONSENSUS_MODES, consensus, consensus_from_parts
 from .csg import complement, s_abs, soft_max, soft_median, soft_min
 from .psps import psps_knots, psps_support, psps_weights, stack_field
 from .sheet import sheet_edges, sheet_field
@@ -16,6 +16,7 @@ __all__ = [
     "H",
     "complement",
     "consensus",
+    "consensus_from_parts",
     "ff_recursive",
     "psps_knots",
     "psps_support",

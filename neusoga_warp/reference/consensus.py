@@ -38,3 +38,14 @@ def consensus(views, volumes, mode: str, eps: float) -> np.ndarray:
     if mode == "intersection":
         return soft_min(soft_min(fx, fy, eps), fz, eps)
     return soft_min(soft_median(fx, fy, fz, eps), proto(f_side, f_front, f_top, eps), eps)
+
+
+def consensus_from_parts(parts: dict, mode: str, eps: float) -> np.ndarray:
+    """Consensus of the intermediate fields returned by ``evaluate_grid(parts=True)``.
+
+    Lets one evaluation serve every mode: ``parts`` holds ``side, front, top``
+    (views) and ``x, y, z`` (axis volumes).
+    """
+    return consensus(
+        [parts[k] for k in ("side", "front", "top")], [parts[k] for k in ("x", "y", "z")], mode, eps
+    )
