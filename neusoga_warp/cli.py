@@ -34,6 +34,8 @@ PARAM_HELP = {
     "open_radius_cap": (
         "sparse rings that never filled may close up to this radius, pixels (0: off)"
     ),
+    "chord_factor": "fill the closing's scallops with chords between boundary dots up to "
+    "this many closing radii long, 0..2 (0: off)",
     "frame": "slicing frame: axes (the world axes) or pca (the cloud's principal axes, "
     "for objects not aligned with the axes; the mesh is mapped back to world)",
 }

@@ -61,6 +61,7 @@ class Params:
     radius_cap: int = 12  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
     open_radius_cap: int = 24  # sparse rings that never filled may close up to this radius, px
+    chord_factor: float = 2.0  # chords between boundary dots up to this many closing radii (0: off)
     frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
 
     @property
@@ -120,6 +121,10 @@ class Params:
                 f"open_radius_cap must be an integer in 0..256, got {self.open_radius_cap}",
             ),
             (
+                _finite(self.chord_factor) and 0.0 <= self.chord_factor <= 2.0,
+                f"chord_factor must be a number in [0, 2] (0: no chords), got {self.chord_factor}",
+            ),
+            (
                 isinstance(self.frame, str) and self.frame in FRAMES,
                 f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}",
             ),
@@ -134,11 +139,16 @@ class Params:
 
         ``frame`` is left out while it is the default ``"axes"``: files of
         axis-frame models stay byte-identical to those written before the key
-        existed, and a file without it loads as ``"axes"``.
+        existed, and a file without it loads as ``"axes"``.  Likewise
+        ``chord_factor`` is left out when it is 0: files written before the
+        scallop chords existed were observed without them, load as
+        ``chord_factor = 0`` (`Model.from_dict`) and write back byte-identical.
         """
         d = asdict(self)
         if d.get("frame") == "axes":
             del d["frame"]
+        if d.get("chord_factor") == 0:
+            del d["chord_factor"]
         return d
 
 
@@ -364,7 +374,9 @@ class Model:
             unknown = set(pd) - known
             if unknown:
                 raise NeusogaError(f"{source}: unknown parameters {sorted(unknown)}")
-            params = Params(**pd).validate()
+            # a file without chord_factor predates the scallop chords: its
+            # sheets were observed without them (Params.to_dict)
+            params = Params(**{"chord_factor": 0.0, **pd}).validate()
             views = [
                 Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])
             ]

@@ -119,6 +119,7 @@ def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
         radius=params.radius,
         radius_cap=params.radius_cap,
         open_radius_cap=params.open_radius_cap,
+        chord_factor=params.chord_factor,
     )
     t1 = time.perf_counter()
     rings = mask_to_rings(

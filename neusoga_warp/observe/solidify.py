@@ -132,6 +132,7 @@ def solidify(
     min_area_px: int = 3,
     open_radius_cap: int = 24,
     open_fill: float = 0.25,
+    chord_factor: float = 2.0,
 ) -> SolidifyResult:
     """Solid area of a dotted raster mask (see module docstring).
 
@@ -148,6 +149,9 @@ def solidify(
         Smallest component kept in the result.
     open_radius_cap, open_fill : int, float
         Open-band rescue (module docstring); adaptive radius only.
+    chord_factor : float
+        Scallop chords between boundary dots up to ``chord_factor * r``
+        long (`bridge_chords`); 0 turns them off.
     """
     mask = np.asarray(mask, dtype=bool)
     R0, R1 = mask.shape
@@ -200,5 +204,77 @@ def solidify(
                     best = rr
                     break
     solid, _ = close_fill(big, best, dist_out)
+    solid = bridge_chords(solid, big, best, chord_factor)
     solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
     return SolidifyResult(solid, best, tried)
+
+
+def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2.0) -> np.ndarray:
+    """Fill the scallops a radius-``r`` closing leaves between boundary dots.
+
+    The closing's boundary is the path of a disk of radius ``r`` rolled
+    around the dots from outside: it touches them and sags into every gap of
+    length ``L`` between two of them by ``r - sqrt(r^2 - L^2 / 4)`` (up to
+    ``r`` at ``L = 2 r``: 5 px deep where a sparse slice needs ``r = 5``).
+    The surface the dots were sampled from runs straight from one to the
+    next, not along the disk.  So draw the chord between two boundary dots
+    (dots of ``mask`` within 1.5 px of the solid's edge) when
+
+    * they are at most ``factor * r`` apart (``factor <= 2``: no disk of
+      radius ``r`` passes between them, the closing joined them already);
+    * they are Gabriel neighbours: no other dot lies in the circle that has
+      the chord as its diameter, so chords join neighbours along the
+      boundary and never cut across a run of dots on a curve;
+    * the chord's midpoint is outside the solid, and the solid lies on one
+      side of it, within the sag depth plus 1.5 px (a scallop); a chord with
+      outside on both sides spans a gap between two parts the closing kept
+      apart, and is drawn only when one of its ends is a speck smaller than
+      ``pi r^2`` (a thin leg or rod seen as a few dots, which the chords
+      hold together so that it is not dropped as stray points).
+
+    Then fill what the chords enclose.  ``factor = 0`` returns ``solid``.
+    """
+    from scipy.spatial import cKDTree
+
+    if factor <= 0 or r < 1:
+        return solid
+    inner = ndimage.distance_transform_edt(solid)
+    dots = np.argwhere(mask & solid & (inner <= 1.5))
+    if len(dots) < 2:
+        return solid
+    pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
+    if len(pairs) == 0:
+        return solid
+    pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
+    mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
+    dist, _ = cKDTree(np.argwhere(mask)).query(mid, k=1)
+    keep = dist >= half - 1e-9  # Gabriel: the two ends are the nearest dots to the midpoint
+    mi = np.rint(mid).astype(np.int64)
+    keep &= ~solid[mi[:, 0], mi[:, 1]]
+    d = pb - pa
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
+    depth = r - np.sqrt(np.maximum(r * r - half * half, 0.0)) + 1.5
+    side = np.zeros(len(pairs), bool)
+    for sign in (1.0, -1.0):
+        pr = np.rint(mid + sign * depth[:, None] * nrm).astype(np.int64)
+        ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
+        ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
+        side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
+    lab, _ = ndimage.label(solid, structure=np.ones((3, 3), bool))
+    area = np.bincount(lab.ravel())
+    area[0] = 0
+    ia, ib = dots[pairs[:, 0]], dots[pairs[:, 1]]
+    speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
+    keep &= side | (speck < np.pi * r * r)
+    if not keep.any():
+        return solid
+    a, b = pa[keep], pb[keep]
+    steps = np.ceil(np.abs(b - a).max(axis=1) * 2).astype(np.int64) + 1
+    idx = np.repeat(np.arange(len(a)), steps)
+    t = (np.arange(idx.size) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(
+        steps - 1, steps
+    )
+    pts = np.rint(a[idx] + t[:, None] * (b[idx] - a[idx])).astype(np.int64)
+    out = solid.copy()
+    out[pts[:, 0], pts[:, 1]] = True
+    return fill_holes(out)
