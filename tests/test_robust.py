@@ -69,3 +69,58 @@ def test_lone_point_grows_no_blob():
     res = solidify(mask)
     assert not res.mask[25:36, 25:36].any()  # min_area_px drops what is left of it
     assert iou(res.mask, truth) > 0.95
+
+
+# -- scallop chords (Params.chord_factor) ------------------------------------
+def test_chord_factor_default_and_validation():
+    assert Params().chord_factor == 2.0
+    for bad in (-0.5, 2.5, float("nan")):
+        with pytest.raises(NeusogaError, match="chord_factor"):
+            Params(chord_factor=bad).validate()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chords_fill_the_closing_scallops(seed):
+    # 250 dots on a ~460 px square outline need a closing radius of 4..7 px;
+    # the rolling disk sags into every gap.  Measured on these seeds: the
+    # pixels missing inside the true square, per pixel of perimeter, are
+    # 0.66..0.74 without chords and 0.01..0.10 with them.
+    mask, truth = sparse_rectangle(250, np.random.default_rng(seed))
+    off = solidify(mask, chord_factor=0)
+    on = solidify(mask)
+    assert on.radius == off.radius >= 4
+    perimeter = 4 * 0.9 / (2 / R)
+    missing_off = (truth & ~off.mask).sum() / perimeter
+    missing_on = (truth & ~on.mask).sum() / perimeter
+    assert missing_off > 0.5
+    assert missing_on < 0.15
+    # the chords never reach past the dots: nothing beyond 1 px outside the square
+    from scipy import ndimage
+
+    assert not (on.mask & ~ndimage.binary_dilation(truth)).any()
+    assert (on.mask | off.mask).sum() == on.mask.sum()  # only ever adds pixels
+
+
+def test_chords_hold_a_dotted_rod_together():
+    # a thin rod seen edge-on: single dots 5 px apart; at r = 4 the closing
+    # leaves them as specks that the stray-point rule drops, the chords keep them
+    mask = np.zeros((64, 64), bool)
+    mask[32, 10:55:5] = True
+    assert solidify(mask, radius=4, chord_factor=0).mask.sum() == 0
+    rod = solidify(mask, radius=4).mask
+    assert rod[32, 10:51].all() and rod.sum() == 41
+
+
+def test_chords_keep_separate_parts_apart():
+    # two solid squares whose corners are 7.1 px apart (< 2 r): the closing at
+    # r = 4 keeps them apart (disks reach in from both sides), and so do the
+    # chords: the corner-to-corner chord has outside on both sides
+    from scipy import ndimage
+
+    mask = np.zeros((96, 96), bool)
+    mask[8:40, 8:40] = True
+    mask[44:76, 44:76] = True
+    off = solidify(mask, radius=4, chord_factor=0).mask
+    on = solidify(mask, radius=4).mask
+    np.testing.assert_array_equal(on, off)
+    assert ndimage.label(on, structure=np.ones((3, 3), bool))[1] == 2
