@@ -323,6 +323,34 @@ def median(xs):
     return float(np.median(xs)) if xs else None
 
 
+def _summary(sel, methods, title):
+    """Markdown summary table (medians over the shapes of ``sel``), one row per method."""
+    lines = [
+        f"{title}:",
+        "",
+        "| method | F@0.5% | F@1% | F@2% | min F@1% | CD-L1 | NC | IoU | wt | failed | s/shape |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for m in methods:
+        rs = [r for r in sel if r["method"] == m]
+        ok = [r for r in rs if not r.get("error")]
+        if rs and not ok and all("not installed" in (r.get("error") or "") for r in rs):
+            lines.append(f"| {m} | {PEER_HINT} |" + " |" * 9)
+            continue
+        f1 = [r["fscore"]["0.01"] for r in ok]
+        lines.append(
+            f"| {m} | {_fmt(median([r['fscore']['0.005'] for r in ok]))} | {_fmt(median(f1))} "
+            f"| {_fmt(median([r['fscore']['0.02'] for r in ok]))} "
+            f"| {_fmt(min(f1) if f1 else None)} "
+            f"| {_fmt(median([r['chamfer_l1'] for r in ok]), 4)} "
+            f"| {_fmt(median([r['normal_consistency'] for r in ok]))} "
+            f"| {_fmt(median([r['iou'] for r in ok]))} "
+            f"| {sum(r['watertight'] and r['positive_volume'] for r in ok)}/{len(rs)} "
+            f"| {len(rs) - len(ok)} | {_fmt(median([r['seconds'] for r in ok]), 1)} |"
+        )
+    return lines
+
+
 def markdown(rows, methods, default_mode, argv):
     lines = [
         "# Reconstruction quality",
@@ -360,32 +388,16 @@ def markdown(rows, methods, default_mode, argv):
                     mark = "" if r["watertight"] and r["positive_volume"] else "*"
                     cells.append(_fmt(r["fscore"]["0.01"]) + mark)
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            "`*` = output not watertight (or not positive volume).",
-            "",
-            f"Summary ({cond}, {n} points; medians over shapes):",
-            "",
-            "| method | F@0.5% | F@1% | F@2% | min F@1% | CD-L1 | NC | IoU | wt | failed "
-            "| s/shape |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-        ]
-        for m in methods:
-            rs = [r for r in sel if r["method"] == m]
-            ok = [r for r in rs if not r.get("error")]
-            if rs and not ok and all("not installed" in (r.get("error") or "") for r in rs):
-                lines.append(f"| {m} | {PEER_HINT} |" + " |" * 9)
-                continue
-            f1 = [r["fscore"]["0.01"] for r in ok]
-            lines.append(
-                f"| {m} | {_fmt(median([r['fscore']['0.005'] for r in ok]))} | {_fmt(median(f1))} "
-                f"| {_fmt(median([r['fscore']['0.02'] for r in ok]))} "
-                f"| {_fmt(min(f1) if f1 else None)} "
-                f"| {_fmt(median([r['chamfer_l1'] for r in ok]), 4)} "
-                f"| {_fmt(median([r['normal_consistency'] for r in ok]))} "
-                f"| {_fmt(median([r['iou'] for r in ok]))} "
-                f"| {sum(r['watertight'] and r['positive_volume'] for r in ok)}/{len(rs)} "
-                f"| {len(rs) - len(ok)} | {_fmt(median([r['seconds'] for r in ok]), 1)} |"
+        lines += ["", "`*` = output not watertight (or not positive volume).", ""]
+        lines += _summary(sel, methods, f"Summary ({cond}, {n} points; medians over shapes)")
+        shared = [r for r in sel if r["shape"] not in SYNTHETIC]
+        if shared and len(shared) < len(sel):
+            n_shared = len({r["shape"] for r in shared})
+            lines += [""] + _summary(
+                shared,
+                methods,
+                f"Summary over the {n_shared} shared meshes only ({cond}, {n} points; "
+                "the issue's targets are stated on these)",
             )
         lines.append("")
     return "\n".join(lines) + "\n"
@@ -429,7 +441,22 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--no-gallery", action="store_true")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "quality")
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help="only rewrite OUT.md from the rows already in OUT.json (no runs)",
+    )
     args = ap.parse_args(argv)
+    if args.render:
+        saved = json.loads(args.out.with_suffix(".json").read_text())
+        rows = saved["rows"]
+        present = {r["method"] for r in rows}
+        methods = [m for m in OURS + PEERS if m in present]
+        consensus = saved["meta"].get("params", {}).get("consensus", "vote")
+        md = markdown(rows, methods, consensus, saved["meta"]["argv"])
+        args.out.with_suffix(".md").write_text(md)
+        print(f"wrote {args.out.with_suffix('.md')} from its .json", flush=True)
+        return 0
 
     from dataclasses import fields
 
