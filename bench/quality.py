@@ -257,6 +257,37 @@ def run_peers(points, names, o3d):
     return out
 
 
+def _peers_child(points, names):
+    """`run_peers` in a child process; meshes travel back as (vertices, faces) arrays."""
+    res = run_peers(points, names, _o3d())
+    return {
+        k: (None if m is None else (np.asarray(m.vertices), np.asarray(m.faces)), t, err)
+        for k, (m, t, err) in res.items()
+    }
+
+
+def run_peers_isolated(points, names, o3d):
+    """`run_peers` in a spawned process, so that a crash inside Open3D (a
+    segfault was seen once in 33 noisy runs) costs that shape's peer rows, not
+    the whole benchmark."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    import trimesh
+
+    if o3d is None:
+        return run_peers(points, names, None)
+    try:
+        with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as ex:
+            res = ex.submit(_peers_child, np.asarray(points), list(names)).result()
+    except cf.process.BrokenProcessPool:
+        return {p: (None, 0.0, "crashed: the Open3D process died") for p in names}
+    return {
+        k: (None if vf is None else trimesh.Trimesh(*vf, process=False), t, err)
+        for k, (vf, t, err) in res.items()
+    }
+
+
 # -- gallery ------------------------------------------------------------------
 def _shade(ax, pts, nrm, title, lo, hi):
     light = np.array([0.4, -0.5, 0.77])
@@ -515,7 +546,7 @@ def main(argv=None) -> int:
             except Exception as exc:  # a failed run is a result, not a crash of the bench
                 traceback.print_exc()
                 res = {m: (None, 0.0, f"{type(exc).__name__}: {exc}") for m in OURS}
-            res.update(run_peers(pts, peer_rows, o3d) if peers else {})
+            res.update(run_peers_isolated(pts, peer_rows, o3d) if peers else {})
             for m in methods:
                 mesh, secs, err = res.get(m, (None, 0.0, "not run"))
                 row = {

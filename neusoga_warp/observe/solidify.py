@@ -209,7 +209,9 @@ def solidify(
     return SolidifyResult(solid, best, tried)
 
 
-def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2.0) -> np.ndarray:
+def bridge_chords(
+    solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2.0, min_sag: float = 1.0
+) -> np.ndarray:
     """Fill the scallops a radius-``r`` closing leaves between boundary dots.
 
     The closing's boundary is the path of a disk of radius ``r`` rolled
@@ -225,8 +227,11 @@ def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2
     * they are Gabriel neighbours: no other dot lies in the circle that has
       the chord as its diameter, so chords join neighbours along the
       boundary and never cut across a run of dots on a curve;
-    * the chord's midpoint is outside the solid, and the solid lies on one
-      side of it, within the sag depth plus 1.5 px (a scallop); a chord with
+    * the chord's midpoint is outside the solid, the solid lies on one side
+      of it within the sag depth plus 1.5 px (a scallop), and the sag is at
+      least ``min_sag`` pixels (shallower scallops are left: under noise the
+      boundary dots are the outermost of a thick band, and chords between
+      them would push the edge to the band's outer envelope); a chord with
       outside on both sides spans a gap between two parts the closing kept
       apart, and is drawn only when one of its ends is a speck smaller than
       ``pi r^2`` (a thin leg or rod seen as a few dots, which the chords
@@ -238,8 +243,9 @@ def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2
 
     if factor <= 0 or r < 1:
         return solid
-    inner = ndimage.distance_transform_edt(solid)
-    dots = np.argwhere(mask & solid & (inner <= 1.5))
+    # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
+    edge = solid & ~ndimage.binary_erosion(solid, structure=np.ones((3, 3), bool))
+    dots = np.argwhere(mask & edge)
     if len(dots) < 2:
         return solid
     pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
@@ -253,7 +259,8 @@ def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2
     keep &= ~solid[mi[:, 0], mi[:, 1]]
     d = pb - pa
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
-    depth = r - np.sqrt(np.maximum(r * r - half * half, 0.0)) + 1.5
+    sag = r - np.sqrt(np.maximum(r * r - half * half, 0.0))
+    depth = sag + 1.5
     side = np.zeros(len(pairs), bool)
     for sign in (1.0, -1.0):
         pr = np.rint(mid + sign * depth[:, None] * nrm).astype(np.int64)
@@ -265,7 +272,7 @@ def bridge_chords(solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2
     area[0] = 0
     ia, ib = dots[pairs[:, 0]], dots[pairs[:, 1]]
     speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
-    keep &= side | (speck < np.pi * r * r)
+    keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
     if not keep.any():
         return solid
     a, b = pa[keep], pb[keep]
