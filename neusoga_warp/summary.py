@@ -279,7 +279,8 @@ def format_summary(s: dict, title: str = "model") -> str:
     lines.append(
         f"             simplify_px={_g(p['simplify_px'])} radius="
         f"{'adaptive' if p['radius'] is None else p['radius']} radius_cap={p['radius_cap']} "
-        f"min_points_px={p['min_points_px']}"
+        f"min_points_px={p['min_points_px']} open_radius_cap={p.get('open_radius_cap')} "
+        f"chord_factor={_g(p.get('chord_factor', 0.0))}"
     )
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
