@@ -37,6 +37,9 @@ The adaptive radius (decision, see README design notes):
   least ``open_fill`` of the filled area (the ring closed).  If none does,
   the section is genuinely open and the result is as before.
   ``open_radius_cap <= radius_cap`` turns the rescue off.
+* scallop chords (``chord_factor``, issue 6): the closing's edge sags
+  between the dots by up to ``r``; chords between neighbouring boundary dots
+  fill those scallops (`bridge_chords`).  ``chord_factor = 0`` turns them off.
 """
 
 from __future__ import annotations
@@ -110,12 +113,20 @@ def _stats(big: np.ndarray, r: int, dist_out: np.ndarray) -> tuple[int, int, int
     return int(ncomp), int(dil.sum()), filled_area
 
 
+def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, areas): 8-connected component labels of ``mask`` and the pixel
+    count of each label (``areas[0]``, the background, is set to 0)."""
+    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    areas = np.bincount(lab.ravel())
+    areas[0] = 0
+    return lab, areas
+
+
 def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
     """Remove 8-connected components smaller than ``min_area`` pixels."""
     if min_area <= 1 or not mask.any():
         return mask
-    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
-    sizes = np.bincount(lab.ravel())
+    lab, sizes = component_areas(mask)
     keep = sizes >= min_area
     keep[0] = False
     return keep[lab]
@@ -267,9 +278,7 @@ def bridge_chords(
         ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
         ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
         side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
-    lab, _ = ndimage.label(solid, structure=np.ones((3, 3), bool))
-    area = np.bincount(lab.ravel())
-    area[0] = 0
+    lab, area = component_areas(solid)
     ia, ib = dots[pairs[:, 0]], dots[pairs[:, 1]]
     speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
     keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
