@@ -373,7 +373,10 @@ class OpenCLBackend(KernelCSG, Backend):
     def _kernel(self, name):
         k = self._kernels.get(name)
         if k is None:
-            k = self._kernels[name] = getattr(self.program, name)
+            # cl.Kernel, not getattr(program, name): the program is shared by every
+            # backend instance on this device, and pyopencl warns when getattr
+            # retrieves the same kernel twice
+            k = self._kernels[name] = self._cl.Kernel(self.program, name)
         return k
 
     def _buf(self, host: np.ndarray):
