@@ -18,8 +18,10 @@ sampled on the ground-truth mesh (seeded), under these conditions:
 the last three at ``--noise-points`` (default 10k).
 
 Methods, one row each: our three consensus modes (one observation, one
-``evaluate_grid(parts=True)``, combined with ``reference.consensus``) and the
-peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
+``evaluate_grid(parts=True)``, combined with ``reference.consensus``), ``auto``
+(whichever of vote and intersection `neusoga_warp.autoselect` picks against
+the input points, from the same parts; its time includes meshing and scoring
+both) and the peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
 and oriented with ``orient_normals_consistent_tangent_plane(15)``), the same
 with the vertices of the lowest 5% Poisson density removed, ball pivoting
 (radii 1, 2, 4 x the mean neighbour spacing) and the alpha shape (alpha = 4 x
@@ -49,7 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-OURS = ("hull", "intersection", "vote")
+OURS = ("hull", "intersection", "vote", "auto")
 PEERS = ("poisson", "poisson_trim", "bpa", "alpha")
 PEER_HINT = 'not installed: pip install "neusoga-warp[bench]"'
 CONDITIONS = ("clean", "gauss", "outliers", "nonuniform")
@@ -165,14 +167,14 @@ def run_ours(points, grid, params, backend):
     from neusoga_warp.pipeline import build_model
 
     t0 = time.perf_counter()
-    model = build_model(points, params)
+    model = build_model(points, params, resolve=False)  # auto is chosen below, on the parts
     t_obs = time.perf_counter() - t0
     g = GridSpec.cube(grid)
     t0 = time.perf_counter()
-    parts = backend.evaluate_grid(model, g, parts=True)
+    parts = backend.evaluate_grid(model, g, consensus="vote", parts=True)
     t_field = time.perf_counter() - t0
     out = {}
-    for mode in OURS:
+    for mode in OURS[:-1]:
         t0 = time.perf_counter()
         F = ref.consensus_from_parts(parts, mode, model.params.eps)
         try:
@@ -185,7 +187,30 @@ def run_ours(points, grid, params, backend):
         except NeusogaError as exc:
             mesh, err = None, str(exc)
         out[mode] = (mesh, t_obs + t_field + time.perf_counter() - t0, err)
-    del parts
+    # auto (neusoga_warp.autoselect): the library's choice against the points the
+    # outlier filter kept (as build_model makes it), on this same 256^3 grid; its
+    # time includes meshing and scoring every candidate
+    from neusoga_warp.autoselect import choose_consensus, select_grid
+    from neusoga_warp.observe.outliers import outlier_mask
+
+    t0 = time.perf_counter()
+    if grid == select_grid(model.params):
+        p = model.params
+        kept = points[~outlier_mask(points, k=p.outlier_k, ratio=p.outlier_ratio)]
+
+        def combine(m):
+            return ref.consensus_from_parts(parts, m, p.eps)
+
+        mode, scores, _, meshes = choose_consensus(model, kept, combine, g)
+        mesh = meshes[mode]
+        out["auto"] = (
+            mesh,
+            t_obs + t_field + time.perf_counter() - t0,
+            None if mesh is not None else "empty mesh",
+        )
+        model.metadata["consensus_auto"] = {"chosen": mode, **scores}
+    else:
+        out["auto"] = (None, 0.0, f"auto is chosen on a {select_grid(model.params)}^3 grid only")
     return out, model
 
 
@@ -417,19 +442,29 @@ def markdown(rows, methods, default_mode, argv):
                     cells.append("not installed" if "not installed" in r["error"] else "fail")
                 else:
                     mark = "" if r["watertight"] and r["positive_volume"] else "*"
-                    cells.append(_fmt(r["fscore"]["0.01"]) + mark)
+                    chosen = f" ({r['chosen'][0]})" if r.get("chosen") else ""
+                    cells.append(_fmt(r["fscore"]["0.01"]) + mark + chosen)
             lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        lines += ["", "`*` = output not watertight (or not positive volume).", ""]
+        lines += ["", "`*` = output not watertight (or not positive volume)."]
+        if "auto" in methods:
+            lines.append(
+                "`auto` = whichever of vote (v) and intersection (i) fits the input points best "
+                "(`neusoga_warp.autoselect`; no ground truth involved)."
+            )
+        lines.append("")
         lines += _summary(sel, methods, f"Summary ({cond}, {n} points; medians over shapes)")
         shared = [r for r in sel if r["shape"] not in SYNTHETIC]
         if shared and len(shared) < len(sel):
             n_shared = len({r["shape"] for r in shared})
-            lines += [""] + _summary(
-                shared,
-                methods,
-                f"Summary over the {n_shared} shared meshes only ({cond}, {n} points; "
-                "the issue's targets are stated on these)",
-            )
+            lines += [
+                "",
+                *_summary(
+                    shared,
+                    methods,
+                    f"Summary over the {n_shared} shared meshes only ({cond}, {n} points; "
+                    "the issue's targets are stated on these)",
+                ),
+            ]
         lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -542,10 +577,12 @@ def main(argv=None) -> int:
         for cond, n in configs:
             pts = make_points(truth, n, cond, seed=0)
             try:
-                res, _ = run_ours(pts, args.grid, params, be)
+                res, model = run_ours(pts, args.grid, params, be)
+                chosen = (model.metadata.get("consensus_auto") or {}).get("chosen")
             except Exception as exc:  # a failed run is a result, not a crash of the bench
                 traceback.print_exc()
                 res = {m: (None, 0.0, f"{type(exc).__name__}: {exc}") for m in OURS}
+                chosen = None
             res.update(run_peers_isolated(pts, peer_rows, o3d) if peers else {})
             for m in methods:
                 mesh, secs, err = res.get(m, (None, 0.0, "not run"))
@@ -557,6 +594,8 @@ def main(argv=None) -> int:
                     "seconds": secs,
                     "truth_watertight": bool(truth.is_watertight),
                 }
+                if m == "auto" and chosen:
+                    row["chosen"] = chosen
                 if err is not None and mesh is None:
                     row.update(
                         error=err,

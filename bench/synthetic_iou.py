@@ -42,7 +42,7 @@ def main(argv=None):
     for name in sorted(SHAPES):
         pts, inside = SHAPES[name](args.points, np.random.default_rng(1234))
         t0 = time.perf_counter()
-        model = build_model(pts, Params())
+        model = build_model(pts, Params(consensus="vote"))  # parts: every mode below
         tb = time.perf_counter() - t0
         parts = be.evaluate_grid(model, grid, parts=True)
         truth = inside(model.to_world(grid.points())).reshape(grid.shape)

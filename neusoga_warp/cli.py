@@ -26,7 +26,8 @@ PARAM_HELP = {
     "gamma": "slab overlap gamma (slab half-width = gamma * slice spacing)",
     "raster": "raster resolution R (pixels per side over [-1, 1])",
     "slices": "slices K per 2 units of the normalized domain, on every axis",
-    "consensus": "final field: hull (Phase I), intersection (the paper), vote",
+    "consensus": "final field: hull (Phase I), intersection (the paper), vote, "
+    "auto (whichever of vote and intersection fits the points best)",
     "simplify_px": "polygon simplification tolerance, pixels",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
@@ -36,6 +37,11 @@ PARAM_HELP = {
     ),
     "chord_factor": "fill the closing's scallops with chords between boundary dots up to "
     "this many closing radii long, 0..2 (0: off)",
+    "sheet_px": "parts of a slice thinner than 2*sheet_px+1 pixels (a sheet seen edge-on) "
+    "grow to that thickness (0: off)",
+    "outlier_k": "neighbours the local outlier filter compares a point with",
+    "outlier_ratio": "drop a point whose k-th neighbour is this many times farther than its "
+    "neighbours' own (0: off)",
     "frame": "slicing frame: axes (the world axes) or pca (the cloud's principal axes, "
     "for objects not aligned with the axes; the mesh is mapped back to world)",
 }
@@ -145,6 +151,14 @@ def cmd_reconstruct(args) -> int:
         show_progress=show,
     )
     res.timings.stages = {"load": t_load, **res.timings.stages}
+    auto = res.model.metadata.get("consensus_auto")
+    if auto:
+        _log(
+            args,
+            f"consensus auto: {auto['chosen']} ("
+            + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
+            + f" against the points at {auto['tol']:.3g})",
+        )
     t1 = time.perf_counter()
     export_mesh(res.mesh, out)
     res.model.metadata.update(
@@ -269,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--consensus",
         default=Params().consensus,
-        choices=["vote", "intersection", "hull"],
+        choices=["vote", "intersection", "hull", "auto"],
         help=f"consensus mode (default: {Params().consensus})",
     )
     p.add_argument(

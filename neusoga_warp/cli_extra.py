@@ -17,8 +17,8 @@ def register(sub) -> None:
     p.add_argument(
         "--consensus",
         default=None,
-        choices=["vote", "intersection", "hull"],
-        help="consensus of the final mesh (default: the Params default)",
+        choices=["vote", "intersection", "hull", "auto"],
+        help="consensus of the final mesh (default: auto, the best fit to the points)",
     )
     p.add_argument("--slices", type=int, default=4, help="slices drawn per axis (default: 4)")
     p.add_argument("--backend", default="auto", choices=["auto", "numpy", "warp", "opencl"])

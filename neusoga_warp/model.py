@@ -55,13 +55,22 @@ class Params:
     gamma: float = 0.75  # slab overlap [gamma]
     raster: int = 256  # raster resolution [R]
     slices: int = 64  # slices per 2 units of domain [K]
-    consensus: str = "vote"  # hull | intersection | vote
+    consensus: str = (
+        "auto"  # hull | intersection | vote | auto (best fit to the points, autoselect)
+    )
     simplify_px: float = 0.5  # polygon simplification tolerance, pixels
     radius: int | None = None  # closing radius in pixels; None = adaptive
     radius_cap: int = 12  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
     open_radius_cap: int = 24  # sparse rings that never filled may close up to this radius, px
     chord_factor: float = 2.0  # chords between boundary dots up to this many closing radii (0: off)
+    outlier_k: int = 8  # neighbours of the local outlier rule [observe.outliers]
+    outlier_ratio: float = (
+        2.0  # drop points with d_k > ratio * median d_k of their neighbours (0: off)
+    )
+    sheet_px: int = (
+        1  # parts of a slice thinner than 2*sheet_px+1 pixels grow to that thickness (0: off)
+    )
     frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
 
     @property
@@ -77,7 +86,8 @@ class Params:
         try:
             check_order(self.n)
             check_tau(self.tau)
-            check_consensus(self.consensus)
+            if self.consensus != "auto":  # auto: chosen against the points (autoselect)
+                check_consensus(self.consensus)
         except ValueError as exc:
             raise NeusogaError(str(exc)) from None
         checks = [
@@ -125,6 +135,20 @@ class Params:
                 f"chord_factor must be a number in [0, 2] (0: no chords), got {self.chord_factor}",
             ),
             (
+                isinstance(self.sheet_px, (int, np.integer)) and 0 <= self.sheet_px <= 8,
+                f"sheet_px must be an integer in 0..8 (0: off), got {self.sheet_px}",
+            ),
+            (
+                isinstance(self.outlier_k, (int, np.integer)) and 1 <= self.outlier_k <= 64,
+                f"outlier_k must be an integer in 1..64, got {self.outlier_k}",
+            ),
+            (
+                _finite(self.outlier_ratio)
+                and (self.outlier_ratio == 0 or self.outlier_ratio >= 1),
+                f"outlier_ratio must be 0 (no outlier filter) or a number >= 1, "
+                f"got {self.outlier_ratio}",
+            ),
+            (
                 isinstance(self.frame, str) and self.frame in FRAMES,
                 f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}",
             ),
@@ -143,12 +167,19 @@ class Params:
         ``chord_factor`` is left out when it is 0: files written before the
         scallop chords existed were observed without them, load as
         ``chord_factor = 0`` (`Model.from_dict`) and write back byte-identical.
+        The same holds for ``sheet_px`` and for the outlier filter
+        (``outlier_ratio``, with ``outlier_k``): left out when 0, and a file
+        without them loads with them at 0.
         """
         d = asdict(self)
         if d.get("frame") == "axes":
             del d["frame"]
         if d.get("chord_factor") == 0:
             del d["chord_factor"]
+        if d.get("sheet_px") == 0:
+            del d["sheet_px"]
+        if d.get("outlier_ratio") == 0:
+            del d["outlier_ratio"], d["outlier_k"]
         return d
 
 
@@ -376,7 +407,9 @@ class Model:
                 raise NeusogaError(f"{source}: unknown parameters {sorted(unknown)}")
             # a file without chord_factor predates the scallop chords: its
             # sheets were observed without them (Params.to_dict)
-            params = Params(**{"chord_factor": 0.0, **pd}).validate()
+            # likewise a file without outlier_ratio predates the outlier filter
+            old = {"chord_factor": 0.0, "outlier_ratio": 0.0, "sheet_px": 0}
+            params = Params(**{**old, **pd}).validate()
             views = [
                 Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])
             ]

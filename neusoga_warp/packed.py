@@ -153,5 +153,5 @@ def pack_model(model: Model, *, nbins: int = 128) -> PackedModel:
         delta=float(p.delta),
         eps=float(p.eps),
         tau=float(p.tau),
-        consensus=CONSENSUS_CODES[p.consensus],
+        consensus=CONSENSUS_CODES.get(p.consensus, -1),  # -1: "auto", not yet chosen
     )

@@ -1,6 +1,6 @@
 """The reconstruction pipeline: points -> symbolic model -> field on a grid -> mesh.
 
-model = build_model(points, Params())           # observation (SPEC 6)
+model = build_model(points, Params())           # observation (SPEC 6), consensus chosen
 result = reconstruct(points, Params(), grid=256)  # + field + marching cubes
 """
 
@@ -20,6 +20,7 @@ from .io import validate_points
 from .memstat import peak_rss_mib
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
 from .observe import mask_to_rings, normalize, pca_frame, rasterize, slab_layout, solidify
+from .observe.outliers import outlier_mask
 from .observe.raster import pixel_index, raster_counts
 from .progress import NullProgress, Progress
 
@@ -120,6 +121,7 @@ def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
         radius_cap=params.radius_cap,
         open_radius_cap=params.open_radius_cap,
         chord_factor=params.chord_factor,
+        sheet_px=params.sheet_px,
     )
     t1 = time.perf_counter()
     rings = mask_to_rings(
@@ -210,8 +212,15 @@ def build_model(
     progress: Progress | None = None,
     timings: Timings | None = None,
     workers: int | None = None,
+    backend="auto",
+    resolve: bool = True,
 ) -> Model:
-    """Observe a point cloud and build its symbolic model (no field evaluation).
+    """Observe a point cloud and build its symbolic model.
+
+    With ``consensus="auto"`` (the default) and ``resolve`` the consensus
+    mode is then chosen against the points (`resolve_consensus`, on
+    ``backend``), so the model that comes back has a concrete mode and
+    evaluates without the points; ``resolve=False`` leaves it at "auto".
 
     Rasterization is vectorized in this process (the cloud is sorted along
     each axis once; every slab is a contiguous range of pixel indices,
@@ -229,12 +238,30 @@ def build_model(
         Worker processes for the per-image work (default `default_workers`;
         1 runs everything in this process).
 
+    backend : str or Backend
+        Evaluates the candidates of ``consensus="auto"`` (see ``neusoga backends``).
+    resolve : bool
+        Choose ``consensus="auto"`` now (default) or leave it to the caller.
+
     Returns
     -------
     Model
     """
+    model, kept = _observe_cloud(points, params, progress, timings, workers)
+    if resolve and model.params.consensus == "auto":
+        resolve_consensus(model, kept, backend, timings=timings)
+    return model
+
+
+def _observe_cloud(points, params, progress, timings, workers):
+    """`build_model` without the consensus choice: (model, the points the outlier filter kept)."""
     params = (params or Params()).validate()
     points = validate_points(points)
+    n_input = len(points)
+    with _timer(timings, "outliers"):
+        drop = outlier_mask(points, k=params.outlier_k, ratio=params.outlier_ratio)
+    if drop.any():
+        points = validate_points(points[~drop], "point cloud without its outliers")
     workers = default_workers() if workers is None else max(1, int(workers))
     with _timer(timings, "normalize"):
         if params.frame == "pca":
@@ -306,13 +333,14 @@ def build_model(
         radii.append([r[1] for r in part])
     meta = {
         "generator": f"neusoga-warp {__version__}",
-        "n_points": len(points),
+        "n_points": n_input,
+        "outliers_dropped": int(drop.sum()),
         "bounds_min": points.min(axis=0).tolist(),
         "bounds_max": points.max(axis=0).tolist(),
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
-    return Model(
+    model = Model(
         center=c,
         scale=s,
         params=params,
@@ -321,6 +349,7 @@ def build_model(
         metadata=meta,
         rotation=rotation,
     )
+    return model, points
 
 
 def _crop_task(mask: np.ndarray, params: Params):
@@ -328,6 +357,63 @@ def _crop_task(mask: np.ndarray, params: Params):
     if box is None:
         return (None, (0, 0), params)
     return (np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]]), (box[0], box[2]), params)
+
+
+def resolve_consensus(
+    model: Model,
+    points,
+    backend="auto",
+    *,
+    max_memory: int | None = None,
+    show_progress: bool | None = False,
+    timings: Timings | None = None,
+    mesh_method: str = "auto",
+):
+    """Choose ``consensus="auto"`` against the points, in place (`neusoga_warp.autoselect`).
+
+    Evaluates and meshes each candidate mode on the `select_grid`^3 grid,
+    scores it against ``points`` and writes the winner into
+    ``model.params.consensus`` and the scores into
+    ``metadata["consensus_auto"]``.  A model whose mode is already concrete
+    is left as it is.
+
+    Returns
+    -------
+    (grid, field, mesh) of the chosen mode on the selection grid, or
+    (None, None, None) when there was nothing to choose.
+    """
+    from dataclasses import replace
+
+    from .autoselect import CANDIDATES, choose_consensus, select_grid
+    from .backends import get_backend
+
+    if model.params.consensus != "auto":
+        return None, None, None
+    be = get_backend(backend) if isinstance(backend, str) else backend
+    sel = GridSpec.cube(select_grid(model.params))
+    field_s = []
+
+    def evaluate(mode):
+        t0 = time.perf_counter()
+        with Progress(sel.shape[0], f"field ({mode})", enabled=show_progress) as prog:
+            f = be.evaluate_grid(model, sel, consensus=mode, max_memory=max_memory, progress=prog)
+        field_s.append(time.perf_counter() - t0)
+        if timings is not None:
+            timings.add(f"field {mode} ({be.label})", field_s[-1])
+        return f
+
+    mesh_kw = {
+        "method": mesh_method,
+        "device": be.device if be.name == "warp" else None,
+        "max_memory": max_memory,
+    }
+    t0 = time.perf_counter()
+    mode, scores, fields, meshes = choose_consensus(model, points, evaluate, sel, mesh_kw=mesh_kw)
+    if timings is not None:
+        timings.add("consensus auto: mesh + score", time.perf_counter() - t0 - sum(field_s))
+    model.params = replace(model.params, consensus=mode)
+    model.metadata["consensus_auto"] = {"chosen": mode, "candidates": list(CANDIDATES), **scores}
+    return sel, fields[mode], meshes[mode]
 
 
 @dataclass
@@ -376,30 +462,47 @@ def reconstruct(
     be = get_backend(backend, device)
     if log and getattr(be, "auto_reason", None):
         log(be.auto_reason)
-    model = build_model(
-        points,
-        params,
-        timings=timings,
-        progress=Progress(1, "observe", enabled=show_progress),
-        workers=workers,
+    model, kept = _observe_cloud(
+        points, params, Progress(1, "observe", enabled=show_progress), timings, workers
     )
     model.metadata["backend"] = be.label
-    t0 = time.perf_counter()
-    with Progress(gspec.shape[0], "field", enabled=show_progress) as prog:
-        volume = be.evaluate_grid(model, gspec, max_memory=max_memory, progress=prog)
-    timings.add(f"field ({be.label})", time.perf_counter() - t0)
-    with _timer(timings, "marching cubes"):
-        mesh_device = be.device if be.name == "warp" else None
-        mesh = mesh_from_field(
-            volume,
-            gspec,
-            model.center,
-            model.scale,
-            method=mesh_method,
-            device=mesh_device,
+    volume = mesh = None
+    if params.consensus == "auto":
+        sel, field, sel_mesh = resolve_consensus(
+            model,
+            kept,
+            be,
             max_memory=max_memory,
-            rotation=model.rotation,
+            show_progress=show_progress,
+            timings=timings,
+            mesh_method=mesh_method,
         )
+        if gspec == sel:  # the chosen field and mesh were made on the way
+            volume, mesh = field, sel_mesh
+        if log:
+            sc = model.metadata["consensus_auto"]
+            log(
+                f"consensus auto: {model.params.consensus} ("
+                + ", ".join(f"{m} F={sc[m]['fscore']:.3f}" for m in sc["candidates"])
+                + " against the points)"
+            )
+    if volume is None:
+        t0 = time.perf_counter()
+        with Progress(gspec.shape[0], "field", enabled=show_progress) as prog:
+            volume = be.evaluate_grid(model, gspec, max_memory=max_memory, progress=prog)
+        timings.add(f"field ({be.label})", time.perf_counter() - t0)
+    if mesh is None:
+        with _timer(timings, "marching cubes"):
+            mesh = mesh_from_field(
+                volume,
+                gspec,
+                model.center,
+                model.scale,
+                method=mesh_method,
+                device=be.device if be.name == "warp" else None,
+                max_memory=max_memory,
+                rotation=model.rotation,
+            )
     if len(mesh.faces) == 0:
         raise NeusogaError("marching cubes produced an empty mesh")
     return Reconstruction(model, gspec, volume, mesh, be.label, timings)

@@ -130,9 +130,11 @@ def make_report(
     from .pipeline import build_model
 
     params = (params or Params()).validate()
-    model = build_model(points, params)
+    be = get_backend(backend)
+    model = build_model(points, params, backend=be)  # consensus "auto" is chosen here
+    mode = model.params.consensus
     g = GridSpec.cube(grid)
-    parts = get_backend(backend).evaluate_grid(model, g, parts=True)
+    parts = be.evaluate_grid(model, g, parts=True)
 
     def mesh_of(mode):
         try:
@@ -146,7 +148,7 @@ def make_report(
         except NeusogaError:
             return None
 
-    hull, final = mesh_of("hull"), mesh_of(params.consensus)
+    hull, final = mesh_of("hull"), mesh_of(mode)
     lo, hi = points.min(axis=0), points.max(axis=0)
     fig = plt.figure(figsize=(13, 13))
     fig.suptitle(title or f"NeuSOGA3D reconstruction of {len(points)} points", fontsize=12)
@@ -161,7 +163,8 @@ def make_report(
     _shaded(
         fig.add_subplot(3, 3, 3, projection="3d"),
         final,
-        f"final mesh ({params.consensus}; {'watertight' if wt else 'NOT watertight'})",
+        f"final mesh ({mode}{' (auto)' if params.consensus == 'auto' else ''}; "
+        f"{'watertight' if wt else 'NOT watertight'})",
         lo,
         hi,
     )
@@ -215,7 +218,7 @@ def make_report(
     plt.close(fig)
     return {
         "output": str(output),
-        "mode": params.consensus,
+        "mode": mode,
         "grid": grid,
         "faces": 0 if final is None else len(final.faces),
         "watertight": wt,

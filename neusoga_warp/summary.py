@@ -282,6 +282,17 @@ def format_summary(s: dict, title: str = "model") -> str:
         f"min_points_px={p['min_points_px']} open_radius_cap={p.get('open_radius_cap')} "
         f"chord_factor={_g(p.get('chord_factor', 0.0))}"
     )
+    ratio = p.get("outlier_ratio", 0.0)
+    dropped = (s.get("metadata") or {}).get("outliers_dropped")
+    lines.append(
+        "             outliers: "
+        + (
+            f"k={p.get('outlier_k')} ratio={_g(ratio)}"
+            + (f", {dropped} of the points dropped" if dropped is not None else "")
+            if ratio
+            else "no filter"
+        )
+    )
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
         lines.append(

@@ -35,16 +35,17 @@ pytestmark = pytest.mark.slow
 def reconstruction(request):
     rng = np.random.default_rng(1234)
     pts, inside = SHAPES[request.param](20000, rng)
-    model = build_model(pts, Params())
+    # every mode is combined from the same parts below; "auto" is chosen there too
+    model = build_model(pts, Params(consensus="vote"))
     grid = GridSpec.cube(64)
     parts = get_backend("numpy").evaluate_grid(model, grid, parts=True)
     truth = inside(model.to_world(grid.points())).reshape(grid.shape)
-    return request.param, model, grid, parts, truth
+    return request.param, model, grid, parts, truth, pts
 
 
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
 def test_iou_and_watertight(reconstruction, mode):
-    name, model, grid, parts, truth = reconstruction
+    name, model, grid, parts, truth, _ = reconstruction
     F = ref.consensus_from_parts(parts, mode, model.params.eps)
     ours = F > 0.5
     iou = mask_iou(ours, truth)
@@ -58,7 +59,21 @@ def test_iou_and_watertight(reconstruction, mode):
     assert mesh.volume == pytest.approx(voxel_vol, rel=0.03)
 
 
-def test_default_field_is_parts_consensus(reconstruction):
-    _name, model, _grid, parts, _truth = reconstruction
+def test_model_field_is_parts_consensus(reconstruction):
+    _name, model, _grid, parts, _truth, _ = reconstruction
     F = ref.consensus_from_parts(parts, model.params.consensus, model.params.eps)
     np.testing.assert_allclose(parts["field"], F.astype(np.float32), rtol=0, atol=1e-7)
+
+
+def test_auto_picks_the_truer_mode(reconstruction):
+    """The choice against the points (no truth involved) lands within 0.01 IoU of the
+    better of vote and intersection by the analytic truth."""
+    from neusoga_warp.autoselect import CANDIDATES, choose_consensus
+
+    name, model, grid, parts, truth, pts = reconstruction
+    mode, scores, fields, _ = choose_consensus(
+        model, pts, lambda m: ref.consensus_from_parts(parts, m, model.params.eps), grid
+    )
+    iou = {m: mask_iou(fields[m] > 0.5, truth) for m in CANDIDATES}
+    assert scores[mode]["fscore"] == max(scores[m]["fscore"] for m in CANDIDATES)
+    assert iou[mode] >= max(iou.values()) - 0.01, f"{name}: chose {mode}, {iou}, {scores}"

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from neusoga_warp.errors import NeusogaError
 from neusoga_warp.model import Params
@@ -134,3 +135,127 @@ def test_chords_keep_separate_parts_apart():
     on = solidify(mask, radius=4).mask
     np.testing.assert_array_equal(on, off)
     assert ndimage.label(on, structure=np.ones((3, 3), bool))[1] == 2
+
+
+# -- open parts beside filled ones (rescue_open_parts) ------------------------
+def ring_with_gap(n_pts, center, radius, gap, rng):
+    """Dots on a circle, none within the angle ``gap`` (radians) around angle 0."""
+    t = rng.uniform(gap / 2, 2 * np.pi - gap / 2, n_pts)
+    return np.stack([center[0] + radius * np.cos(t), center[1] + radius * np.sin(t)], axis=1)
+
+
+def test_open_ring_closes_although_another_part_filled():
+    # a densely dotted small ring fills at r ~ 1-2 px; the big ring beside it
+    # has one gap of ~34 px (> 2 * radius_cap), so only the rescue closes it
+    rng = np.random.default_rng(7)
+    small = ring_with_gap(400, (0.6, 0.0), 0.12, 0.0, rng)
+    big = ring_with_gap(1500, (-0.3, 0.0), 0.45, 0.46, rng)
+    mask = rasterize(np.concatenate([small, big]), R)
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    truth_big = (uu + 0.3) ** 2 + vv**2 < 0.45**2
+    off = solidify(mask, open_radius_cap=0)
+    on = solidify(mask)
+    assert off.radius <= 4 and on.radius == off.radius
+    assert iou(off.mask & (uu < 0.2), truth_big) < 0.3  # the big ring stayed open
+    assert iou(on.mask & (uu < 0.2), truth_big) > 0.9
+    small_truth = (uu - 0.6) ** 2 + vv**2 < 0.12**2
+    assert iou(on.mask & (uu > 0.3), small_truth) > 0.9  # the filled ring is kept as it was
+    np.testing.assert_array_equal(on.mask & (uu > 0.3), off.mask & (uu > 0.3))
+
+
+def test_open_arc_beside_a_filled_ring_stays_open():
+    rng = np.random.default_rng(7)
+    small = ring_with_gap(400, (0.6, 0.0), 0.12, 0.0, rng)
+    t = np.linspace(0.9, 5.4, 600)  # an arc with a 100 px wide mouth
+    arc = np.stack([-0.3 + 0.45 * np.cos(t), 0.45 * np.sin(t)], axis=1)
+    mask = rasterize(np.concatenate([small, arc]), R)
+    off = solidify(mask, open_radius_cap=0)
+    on = solidify(mask)
+    np.testing.assert_array_equal(on.mask, off.mask)
+
+
+# -- local outlier filter (Params.outlier_k, outlier_ratio) -------------------
+def outlier_cloud(rng):
+    """Unit-sphere points with density 1:10 along x (spacing ~0.03 to ~0.1), plus 60
+    strays 0.15-0.4 off it: several spacings, but within a closing radius of it."""
+    p = rng.normal(size=(60000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    keep = rng.uniform(size=len(p)) < 0.1 + 0.9 * (p[:, 0] + 1) / 2
+    surf = p[keep][:8000]
+    d = rng.normal(size=(60, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    strays = d * rng.uniform(1.15, 1.4, (60, 1))
+    return surf, strays
+
+
+def test_outlier_filter_drops_strays_and_keeps_sparse_surface():
+    from neusoga_warp.observe.outliers import outlier_mask
+
+    rng = np.random.default_rng(3)
+    surf, strays = outlier_cloud(rng)
+    drop = outlier_mask(np.concatenate([surf, strays]), k=8, ratio=2.0)
+    caught = drop[len(surf) :].mean()
+    false = drop[: len(surf)]
+    sparse = surf[:, 0] < -0.5  # the sparse side, about 1/5 of the dense side's density
+    assert caught > 0.9, caught
+    assert false.mean() < 0.005, false.sum()
+    assert false[sparse].mean() < 0.01, false[sparse].sum()
+    assert not outlier_mask(np.concatenate([surf, strays]), ratio=0).any()
+
+
+def test_outlier_params_default_validation_and_metadata():
+    from neusoga_warp.model import Model
+    from neusoga_warp.pipeline import build_model
+
+    assert Params().outlier_k == 8 and Params().outlier_ratio == 2.0
+    with pytest.raises(NeusogaError, match="outlier_ratio"):
+        Params(outlier_ratio=0.5).validate()
+    with pytest.raises(NeusogaError, match="outlier_k"):
+        Params(outlier_k=0).validate()
+    rng = np.random.default_rng(3)
+    surf, strays = outlier_cloud(rng)
+    p = Params(raster=64, slices=16)
+    model = build_model(np.concatenate([surf[:3000], strays[:20]]), p, workers=1)
+    assert 17 <= model.metadata["outliers_dropped"] <= 22
+    assert model.metadata["n_points"] == 3020
+    d = model.to_dict()
+    assert d["params"]["outlier_ratio"] == 2.0
+    off = build_model(surf[:3000], Params(raster=64, slices=16, outlier_ratio=0), workers=1)
+    d0 = off.to_dict()
+    assert "outlier_ratio" not in d0["params"] and "outlier_k" not in d0["params"]
+    assert Model.from_dict(d0).params.outlier_ratio == 0
+
+
+# -- sheets seen edge-on (Params.sheet_px) -------------------------------------
+def test_sheet_seen_edge_on_survives_in_the_field():
+    from neusoga_warp.observe import mask_to_rings, rings_to_sheet_mask
+
+    t = np.random.default_rng(5).uniform(0, 1, 100)
+    line = np.stack([-0.6 + 1.2 * t, -0.1 + 0.25 * t], axis=1)  # a panel cut across
+    mask = rasterize(line, R)
+    s = np.linspace(0, 1, 2000)
+    segment = rasterize(np.stack([-0.6 + 1.2 * s, -0.1 + 0.25 * s], axis=1), R)
+    cover = {}
+    for w in (0, 1):
+        sol = solidify(mask, sheet_px=w)
+        rings = mask_to_rings(sol.mask, raster=R)
+        field = rings_to_sheet_mask(rings, R, delta=2.0 / R) if rings else np.zeros((R, R))
+        cover[w] = (field[segment] > 0.5).mean()
+        near = ndimage.distance_transform_edt(~segment) <= w + 1.5
+        assert not ((field > 0.5) & ~near).any()  # no wider than 2 w + 1 around the panel
+    assert cover[0] < 0.5, cover  # the bare closing: 1-2 px, the field mostly below 0.5
+    assert cover[1] > 0.95, cover
+
+
+def test_sheet_thickening_leaves_thick_parts_alone():
+    from neusoga_warp.observe.solidify import thicken_sheets
+
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    disk = uu**2 + vv**2 < 0.4**2
+    out = thicken_sheets(disk, 1)
+    assert (out ^ disk).sum() <= 0.002 * disk.sum()
+    assert Params().sheet_px == 1
+    with pytest.raises(NeusogaError, match="sheet_px"):
+        Params(sheet_px=-1).validate()

@@ -27,6 +27,20 @@ from ..reference.consensus import check_consensus
 PART_NAMES = ("side", "front", "top", "x", "y", "z", "field")
 
 
+def _concrete_consensus(mode: str) -> str:
+    if mode == "auto":
+        raise NeusogaError(
+            "this model's consensus is 'auto', not yet chosen against its points: build it with "
+            "build_model(..., resolve=True) (the default) or call "
+            "neusoga_warp.pipeline.resolve_consensus(model, points), or give hull, intersection "
+            "or vote"
+        )
+    try:
+        return check_consensus(mode)
+    except ValueError as exc:
+        raise NeusogaError(str(exc)) from None
+
+
 class Backend(abc.ABC):
     """Evaluate NeuSOGA fields; subclasses implement the abstract methods."""
 
@@ -99,7 +113,7 @@ class Backend(abc.ABC):
         self, model: Model, q, *, consensus: str | None = None, parts: bool = False
     ):
         """Field at (p, 3) *normalized* points; ``parts=True`` returns a dict of PART_NAMES."""
-        mode = check_consensus(consensus or model.params.consensus)
+        mode = _concrete_consensus(consensus or model.params.consensus)
         q = np.asarray(q, dtype=np.float64).reshape(-1, 3)
         if not np.all(np.isfinite(q)):
             raise NeusogaError("evaluation points contain NaN or infinity")
@@ -125,7 +139,7 @@ class Backend(abc.ABC):
         parts : bool
             Also return the intermediate volumes (a dict keyed by PART_NAMES).
         """
-        mode = check_consensus(consensus or model.params.consensus)
+        mode = _concrete_consensus(consensus or model.params.consensus)
         budget = int(max_memory or default_max_memory())
         prepared = self.prepare(model)
         nx, ny, nz = grid.shape

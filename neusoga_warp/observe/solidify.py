@@ -36,10 +36,17 @@ The adaptive radius (decision, see README design notes):
   ``open_radius_cap`` and take the first radius at which filling adds at
   least ``open_fill`` of the filled area (the ring closed).  If none does,
   the section is genuinely open and the result is as before.
-  ``open_radius_cap <= radius_cap`` turns the rescue off.
+  When other parts of the image did fill, the thin bands left over get the
+  same rescue on their own dots (`rescue_open_parts`).
+  ``open_radius_cap <= radius_cap`` turns both rescues off.
 * scallop chords (``chord_factor``, issue 6): the closing's edge sags
   between the dots by up to ``r``; chords between neighbouring boundary dots
   fill those scallops (`bridge_chords`).  ``chord_factor = 0`` turns them off.
+* sheets seen edge-on (``sheet_px``): a panel cut across is a line of dots
+  that the closing keeps 1-2 px wide, and a field of a polygon that thin
+  never reaches 0.5, so the panel vanished from the slice.  Parts thinner
+  than ``2 sheet_px + 1`` pixels grow to that thickness (`thicken_sheets`);
+  ``sheet_px = 0`` turns it off.
 """
 
 from __future__ import annotations
@@ -144,6 +151,7 @@ def solidify(
     open_radius_cap: int = 24,
     open_fill: float = 0.25,
     chord_factor: float = 2.0,
+    sheet_px: int = 0,
 ) -> SolidifyResult:
     """Solid area of a dotted raster mask (see module docstring).
 
@@ -163,6 +171,8 @@ def solidify(
     chord_factor : float
         Scallop chords between boundary dots up to ``chord_factor * r``
         long (`bridge_chords`); 0 turns them off.
+    sheet_px : int
+        Minimum half-thickness of a part, pixels (`thicken_sheets`); 0: off.
     """
     mask = np.asarray(mask, dtype=bool)
     R0, R1 = mask.shape
@@ -215,9 +225,76 @@ def solidify(
                     best = rr
                     break
     solid, _ = close_fill(big, best, dist_out)
+    if rescue and best < open_radius_cap:
+        solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
     solid = bridge_chords(solid, big, best, chord_factor)
     solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
+    solid = thicken_sheets(solid, sheet_px)
     return SolidifyResult(solid, best, tried)
+
+
+def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
+    """Grow the parts of ``solid`` thinner than ``2 w + 1`` pixels to that thickness.
+
+    thin = solid minus its opening by the disk of radius ``w``; the result is
+    ``solid | dilate(thin, D_w)``.  Parts an opening keeps are unchanged.
+    """
+    if w <= 0 or not solid.any():
+        return solid
+    big = np.pad(solid, w + 1)
+    core = ndimage.distance_transform_edt(big) > w
+    opened = ndimage.distance_transform_edt(~core) <= w if core.any() else np.zeros_like(big)
+    thin = big & ~opened
+    if not thin.any():
+        return solid
+    out = big | (ndimage.distance_transform_edt(~thin) <= w)
+    return out[w + 1 : w + 1 + solid.shape[0], w + 1 : w + 1 + solid.shape[1]]
+
+
+def rescue_open_parts(
+    solid: np.ndarray,
+    mask: np.ndarray,
+    r: int,
+    open_radius_cap: int,
+    thin_factor: float = 3.0,
+    open_fill: float = 0.25,
+) -> np.ndarray:
+    """Close the open rings of an image whose other parts already filled.
+
+    The components of ``solid`` (the closing at radius ``r``) that are thin
+    bands (mean thickness ``2 A / P`` below ``thin_factor * (r + 1)``) are
+    pieces of open curves: a ring with gaps wider than ``2 r`` falls apart
+    into such pieces, and so does a genuinely open section.  Their dots,
+    without the parts that filled, are closed at growing radii up to
+    ``open_radius_cap``; at the first radius at which filling adds at least
+    ``open_fill`` of the filled area (a ring closed) the result is added to
+    ``solid``.  If none does, ``solid`` is returned as it was.
+
+    Seen on the bunny at 100k points: the adaptive radius stays at 1-2 px, a
+    small ring beside the head fills, so the whole-image rescue (which needs
+    nothing to have filled) never ran, and the head's ring, open where the
+    scan has a hole, left surfaces inside the solid.  ``mask`` is padded by
+    at least ``open_radius_cap + 1``.
+    """
+    lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return solid
+    thin = np.zeros(n + 1, bool)
+    for c, sl in enumerate(ndimage.find_objects(lab), start=1):
+        comp = lab[sl] == c
+        thick = 2.0 * comp.sum() / max(_perimeter(np.pad(comp, 1)), 1)
+        thin[c] = thick < thin_factor * (r + 1)
+    if not thin.any():
+        return solid
+    dots = mask & thin[lab]
+    dist = ndimage.distance_transform_edt(~dots)
+    for rr in range(r + 1, open_radius_cap + 1):
+        dil = dist <= rr
+        filled = fill_holes(dil)
+        area = int(filled.sum())
+        if area - int(dil.sum()) >= open_fill * area:
+            return solid | (ndimage.distance_transform_edt(filled) > rr)
+    return solid
 
 
 def bridge_chords(

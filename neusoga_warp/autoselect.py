@@ -1,0 +1,126 @@
+"""``consensus = "auto"``: pick the consensus mode whose surface fits the input points best.
+
+The consensus modes fail in different ways (README, "Reconstruction
+quality"): ``vote`` leaves surfaces inside thin-walled objects where one
+axis's slices fill and the others' do not; ``intersection`` cuts dents
+wherever one axis misses part of the solid.  Both failures are visible in
+the data itself: a wrongly placed surface lies far from every input point,
+and a missing part leaves input points far from the surface.  So the
+choice is made by the F-score of each candidate's mesh *against the input
+points* (never against any ground truth):
+
+* precision: the share of the candidate's surface samples within ``tol`` of
+  an input point;
+* recall: the share of the input points within ``tol`` of a surface sample;
+* ``tol``: 1% of the bounding-box diagonal of the (outlier filtered)
+  cloud, the tolerance the quality benchmark reports, or 2.5 median point
+  spacings where the cloud is sparser than that (`score_tolerance`).
+
+Candidates are evaluated and meshed on one grid whatever the output grid:
+`select_grid`, ``2 R`` for raster resolution ``R`` (twice the resolution
+the sheets were observed at), at least 64 and at most `SELECT_GRID` (256,
+the default raster's).  Ties go to the earlier candidate.
+The chosen mode is written into the model's parameters, and the scores into
+``metadata["consensus_auto"]``, so a saved model re-evaluates the same way
+at any resolution, without the points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import NeusogaError
+
+#: candidate modes, in order of preference on a tie
+CANDIDATES = ("vote", "intersection")
+SELECT_GRID = 256
+MAX_SCORE_POINTS = 200_000
+
+
+def select_grid(params) -> int:
+    """G of the G^3 grid the candidates are compared on: ``clip(2 R, 64, SELECT_GRID)``."""
+    return int(min(SELECT_GRID, max(64, 2 * int(params.raster))))
+
+
+def score_points(points) -> np.ndarray:
+    """The cloud the candidates are scored against: every point, or an even stride
+    through it down to `MAX_SCORE_POINTS` (deterministic)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) > MAX_SCORE_POINTS:
+        pts = pts[:: -(-len(pts) // MAX_SCORE_POINTS)]
+    return pts
+
+
+def fit_to_points(mesh, points, tol: float, *, samples: int = 100_000, seed: int = 0) -> dict:
+    """{"precision", "recall", "fscore"} of ``mesh`` against the cloud ``points`` at ``tol``
+    (`score_points` of it)."""
+    from scipy.spatial import cKDTree
+
+    from .metrics import sample_with_normals
+
+    pts = score_points(points)
+    surf, _ = sample_with_normals(mesh, samples, seed=seed)
+    d_sp, _ = cKDTree(pts).query(surf, workers=-1)
+    d_ps, _ = cKDTree(surf).query(pts, workers=-1)
+    p = float((d_sp <= tol).mean())
+    r = float((d_ps <= tol).mean())
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return {"precision": p, "recall": r, "fscore": f}
+
+
+def score_tolerance(model, points, tol_frac: float = 0.01, spacing_factor: float = 2.5) -> float:
+    """``max(tol_frac * diagonal, spacing_factor * median nearest-neighbour distance)``.
+
+    The diagonal is that of the cloud the model was observed from
+    (``metadata["bounds_min"/"bounds_max"]``, outliers filtered).  The
+    spacing term keeps a sparse cloud from failing every candidate: on a
+    surface sampled at random, a share ``1 - 2^(-c^2)`` of it lies within
+    ``c`` median spacings of a point, 99% for ``c = 2.5``.
+    """
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, dtype=np.float64)
+    md = model.metadata or {}
+    lo, hi = md.get("bounds_min"), md.get("bounds_max")
+    if lo is None or hi is None:
+        lo, hi = p.min(axis=0), p.max(axis=0)
+    diag = float(np.linalg.norm(np.asarray(hi) - np.asarray(lo)))
+    q = p[:: -(-len(p) // 20000)] if len(p) > 20000 else p
+    nn = cKDTree(p).query(q, k=2, workers=-1)[0][:, 1]  # p: at most MAX_SCORE_POINTS here
+    return max(tol_frac * diag, spacing_factor * float(np.median(nn)))
+
+
+def choose_consensus(
+    model, points, evaluate, grid, *, candidates=CANDIDATES, tol_frac=0.01, mesh_kw=None
+):
+    """(mode, scores, fields, meshes): the best-fitting candidate, every candidate's
+    scores (and ``tol``), field on ``grid`` and mesh (None where it has no surface).
+
+    ``evaluate(mode)`` returns the model's field on ``grid`` under that
+    consensus mode (a backend's ``evaluate_grid``, or ``consensus_from_parts``
+    of parts already computed).  A candidate whose field meshes to nothing
+    scores 0.
+    """
+    from .mesh import mesh_from_field
+
+    points = score_points(points)
+    tol = score_tolerance(model, points, tol_frac)
+    scores, fields, meshes = {}, {}, {}
+    for mode in candidates:
+        field = evaluate(mode)
+        fields[mode] = field
+        try:
+            mesh = mesh_from_field(
+                field, grid, model.center, model.scale, rotation=model.rotation, **(mesh_kw or {})
+            )
+        except NeusogaError:
+            mesh = None
+        if mesh is not None and len(mesh.faces) == 0:
+            mesh = None
+        meshes[mode] = mesh
+        if mesh is None:
+            scores[mode] = {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+        else:
+            scores[mode] = fit_to_points(mesh, points, tol)
+    best = max(candidates, key=lambda m: (scores[m]["fscore"], -candidates.index(m)))
+    return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
