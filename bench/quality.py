@@ -19,7 +19,7 @@ the last three at ``--noise-points`` (default 10k).
 
 Methods, one row each: our three consensus modes (one observation, one
 ``evaluate_grid(parts=True)``, combined with ``reference.consensus``), ``auto``
-(whichever of vote and intersection `neusoga_warp.autoselect` picks against
+(whichever of vote, intersection and hull `neusoga_warp.autoselect` picks against
 the input points, from the same parts; its time includes meshing and scoring
 both) and the peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
 and oriented with ``orient_normals_consistent_tangent_plane(15)``), the same
@@ -448,8 +448,8 @@ def markdown(rows, methods, default_mode, argv):
         lines += ["", "`*` = output not watertight (or not positive volume)."]
         if "auto" in methods:
             lines.append(
-                "`auto` = whichever of vote (v) and intersection (i) fits the input points best "
-                "(`neusoga_warp.autoselect`; no ground truth involved)."
+                "`auto` = whichever of vote (v), intersection (i) and hull (h) fits the input "
+                "points best (`neusoga_warp.autoselect`; no ground truth involved)."
             )
         lines.append("")
         lines += _summary(sel, methods, f"Summary ({cond}, {n} points; medians over shapes)")

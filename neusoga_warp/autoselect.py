@@ -3,8 +3,10 @@
 The consensus modes fail in different ways (README, "Reconstruction
 quality"): ``vote`` leaves surfaces inside thin-walled objects where one
 axis's slices fill and the others' do not; ``intersection`` cuts dents
-wherever one axis misses part of the solid.  Both failures are visible in
-the data itself: a wrongly placed surface lies far from every input point,
+wherever one axis misses part of the solid; ``hull`` (the three views only)
+fills every concavity no view sees, but it is the one mode that survives a
+cloud too sparse for the slices to close (3k points).  These failures are
+visible in the data itself: a wrongly placed surface lies far from every input point,
 and a missing part leaves input points far from the surface.  So the
 choice is made by the F-score of each candidate's mesh *against the input
 points* (never against any ground truth):
@@ -32,7 +34,7 @@ import numpy as np
 from .errors import NeusogaError
 
 #: candidate modes, in order of preference on a tie
-CANDIDATES = ("vote", "intersection")
+CANDIDATES = ("vote", "intersection", "hull")
 SELECT_GRID = 256
 MAX_SCORE_POINTS = 200_000
 

@@ -27,7 +27,7 @@ PARAM_HELP = {
     "raster": "raster resolution R (pixels per side over [-1, 1])",
     "slices": "slices K per 2 units of the normalized domain, on every axis",
     "consensus": "final field: hull (Phase I), intersection (the paper), vote, "
-    "auto (whichever of vote and intersection fits the points best)",
+    "auto (whichever of vote, intersection and hull fits the points best)",
     "simplify_px": "polygon simplification tolerance, pixels",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",

@@ -74,12 +74,12 @@ def test_fit_to_points_tells_the_right_surface():
     assert off["fscore"] < 0.01
 
 
-@pytest.mark.parametrize("truth", ["vote", "intersection"])
+@pytest.mark.parametrize("truth", CANDIDATES)
 def test_choice_goes_to_the_candidate_on_the_points(truth):
     grid = GridSpec.cube(64)
-    radii = {"vote": 0.5, "intersection": 0.4}
-    if truth == "intersection":
-        radii = {"vote": 0.4, "intersection": 0.5}
+    # the right candidate has the sphere of the points, the others one 0.1 or 0.2 smaller
+    others = iter((0.4, 0.3))
+    radii = {m: 0.5 if m == truth else next(others) for m in CANDIDATES}
     calls = []
 
     def evaluate(mode):
@@ -89,8 +89,8 @@ def test_choice_goes_to_the_candidate_on_the_points(truth):
     mode, scores, fields, meshes = choose_consensus(UNIT, sphere_points(4000, 0.5), evaluate, grid)
     assert mode == truth
     assert calls == list(CANDIDATES)
-    other = "intersection" if truth == "vote" else "vote"
-    assert scores[truth]["fscore"] > 0.95 and scores[other]["fscore"] < 0.2
+    assert scores[truth]["fscore"] > 0.95
+    assert all(scores[m]["fscore"] < 0.2 for m in CANDIDATES if m != truth)
     assert scores["grid"] == [64, 64, 64] and scores["tol"] > 0
     assert meshes[truth].is_watertight and fields[truth].shape == grid.shape
 
@@ -103,12 +103,12 @@ def test_candidate_without_surface_scores_zero_and_ties_go_first():
         return ball_field(grid, 0.5) if mode == "vote" else np.zeros(grid.shape, np.float32)
 
     mode, scores, _, meshes = choose_consensus(UNIT, pts, empty_intersection, grid)
-    assert mode == "vote" and meshes["intersection"] is None
+    assert mode == "vote" and meshes["intersection"] is None and meshes["hull"] is None
     assert scores["intersection"] == {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
     # identical fields: the tie goes to the first candidate
     mode, scores, _, _ = choose_consensus(UNIT, pts, lambda m: ball_field(grid, 0.5), grid)
-    assert mode == CANDIDATES[0]
-    assert scores["vote"]["fscore"] == scores["intersection"]["fscore"]
+    assert mode == CANDIDATES[0] == "vote"
+    assert len({scores[m]["fscore"] for m in CANDIDATES}) == 1
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,7 @@ def test_model_field_is_parts_consensus(reconstruction):
 
 def test_auto_picks_the_truer_mode(reconstruction):
     """The choice against the points (no truth involved) lands within 0.01 IoU of the
-    better of vote and intersection by the analytic truth."""
+    best candidate by the analytic truth."""
     from neusoga_warp.autoselect import CANDIDATES, choose_consensus
 
     name, model, grid, parts, truth, pts = reconstruction
