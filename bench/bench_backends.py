@@ -114,7 +114,7 @@ def load_models(meshes: list[str], n_points: int):
         path = Path(m) if Path(m).exists() else DATA / m
         t0 = time.perf_counter()
         pts = sample_mesh(path, n_points, seed=0)
-        model = build_model(pts, Params())
+        model = build_model(pts, Params(consensus="vote"))  # timed mode: vote, as before
         note = f"{n_points} points, build {time.perf_counter() - t0:.1f} s"
         models.append((path.name, model, note))
     if not models:

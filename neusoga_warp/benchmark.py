@@ -563,7 +563,8 @@ def run_suite(cfg: BenchConfig, log=print) -> dict:
     e2e_bid = cfg.e2e_backend
     if not cfg.skip_backends:
         n0 = min(clouds)
-        model = build_model(clouds[n0][0], Params(), workers=cfg.workers)
+        # backends are timed on the vote field (a fixed mode, comparable across runs)
+        model = build_model(clouds[n0][0], Params(consensus="vote"), workers=cfg.workers)
         log(f"backends (model from {n0} points):")
         rows, skipped = run_backends(
             model,

@@ -293,6 +293,17 @@ def format_summary(s: dict, title: str = "model") -> str:
             else "no filter"
         )
     )
+    auto = (s.get("metadata") or {}).get("consensus_auto")
+    if auto:
+        lines.append(
+            f"             consensus auto chose {auto['chosen']}: F against the points at "
+            f"{_g(auto['tol'])} ({auto['grid'][0]}^3): "
+            + ", ".join(
+                f"{m} {auto[m]['fscore']:.3f}" for m in auto.get("candidates", []) if m in auto
+            )
+        )
+    if p.get("sheet_px"):
+        lines.append(f"             sheet_px={p['sheet_px']}")
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
         lines.append(

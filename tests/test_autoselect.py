@@ -140,6 +140,12 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     be = get_backend("numpy")
     g = GridSpec.cube(24)
     np.testing.assert_array_equal(be.evaluate_grid(loaded, g), be.evaluate_grid(model, g))
+    # `neusoga inspect` says what was chosen and why
+    from neusoga_warp.summary import format_summary, summarize
+
+    text = format_summary(summarize(loaded))
+    assert f"consensus auto chose {auto['chosen']}" in text
+    assert f"{auto['chosen']} {auto[auto['chosen']]['fscore']:.3f}" in text
 
 
 def test_unresolved_auto_refuses_to_evaluate_then_resolves(cloud):
