@@ -110,10 +110,15 @@ def test_summarize_and_best():
 
 
 def test_peak_memory_sees_an_allocation():
+    import mmap
+
+    # fresh anonymous pages, touched: numpy's buffer could come from memory an
+    # allocator kept resident after an earlier test (then RSS does not grow)
     with PeakMemory() as m:
-        a = np.ones(64 << 20, np.uint8)  # 64 MiB, touched
-        a[::4096] = 2
-    del a
+        a = mmap.mmap(-1, 64 << 20)
+        for i in range(0, len(a), 4096):
+            a[i] = 1
+    a.close()
     if m.peak_mib is None:
         pytest.skip("no RSS measurement on this platform")
     # the high-water mark includes the 64 MiB array (10% for allocator slack)
