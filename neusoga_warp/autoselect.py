@@ -53,16 +53,18 @@ def score_points(points) -> np.ndarray:
     return pts
 
 
-def fit_to_points(mesh, points, tol: float, *, samples: int = 100_000, seed: int = 0) -> dict:
+def fit_to_points(
+    mesh, points, tol: float, *, samples: int = 100_000, seed: int = 0, tree=None
+) -> dict:
     """{"precision", "recall", "fscore"} of ``mesh`` against the cloud ``points`` at ``tol``
-    (`score_points` of it)."""
+    (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
     from scipy.spatial import cKDTree
 
     from .metrics import sample_with_normals
 
     pts = score_points(points)
     surf, _ = sample_with_normals(mesh, samples, seed=seed)
-    d_sp, _ = cKDTree(pts).query(surf, workers=-1)
+    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(surf, workers=-1)
     d_ps, _ = cKDTree(surf).query(pts, workers=-1)
     p = float((d_sp <= tol).mean())
     r = float((d_ps <= tol).mean())
@@ -70,7 +72,9 @@ def fit_to_points(mesh, points, tol: float, *, samples: int = 100_000, seed: int
     return {"precision": p, "recall": r, "fscore": f}
 
 
-def score_tolerance(model, points, tol_frac: float = 0.01, spacing_factor: float = 2.5) -> float:
+def score_tolerance(
+    model, points, tol_frac: float = 0.01, spacing_factor: float = 2.5, *, tree=None
+) -> float:
     """``max(tol_frac * diagonal, spacing_factor * median nearest-neighbour distance)``.
 
     The diagonal is that of the cloud the model was observed from
@@ -88,7 +92,8 @@ def score_tolerance(model, points, tol_frac: float = 0.01, spacing_factor: float
         lo, hi = p.min(axis=0), p.max(axis=0)
     diag = float(np.linalg.norm(np.asarray(hi) - np.asarray(lo)))
     q = p[:: -(-len(p) // 20000)] if len(p) > 20000 else p
-    nn = cKDTree(p).query(q, k=2, workers=-1)[0][:, 1]  # p: at most MAX_SCORE_POINTS here
+    # p: at most MAX_SCORE_POINTS here; tree: a cKDTree of p, to build it once
+    nn = (cKDTree(p) if tree is None else tree).query(q, k=2, workers=-1)[0][:, 1]
     return max(tol_frac * diag, spacing_factor * float(np.median(nn)))
 
 
@@ -103,10 +108,13 @@ def choose_consensus(
     of parts already computed).  A candidate whose field meshes to nothing
     scores 0.
     """
+    from scipy.spatial import cKDTree
+
     from .mesh import mesh_from_field
 
     points = score_points(points)
-    tol = score_tolerance(model, points, tol_frac)
+    tree = cKDTree(points)  # shared by the tolerance and every candidate's score
+    tol = score_tolerance(model, points, tol_frac, tree=tree)
     scores, fields, meshes = {}, {}, {}
     for mode in candidates:
         field = evaluate(mode)
@@ -123,6 +131,6 @@ def choose_consensus(
         if mesh is None:
             scores[mode] = {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
         else:
-            scores[mode] = fit_to_points(mesh, points, tol)
+            scores[mode] = fit_to_points(mesh, points, tol, tree=tree)
     best = max(candidates, key=lambda m: (scores[m]["fscore"], -candidates.index(m)))
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
