@@ -205,10 +205,15 @@ def test_outlier_filter_drops_strays_and_keeps_sparse_surface():
 
 
 def test_outlier_params_default_validation_and_metadata():
+    import inspect
+
     from neusoga_warp.model import Model
+    from neusoga_warp.observe.outliers import outlier_mask
     from neusoga_warp.pipeline import build_model
 
     assert Params().outlier_k == 8 and Params().outlier_ratio == 2.0
+    sig = inspect.signature(outlier_mask).parameters  # the function's defaults are the same
+    assert (sig["k"].default, sig["ratio"].default) == (Params().outlier_k, Params().outlier_ratio)
     with pytest.raises(NeusogaError, match="outlier_ratio"):
         Params(outlier_ratio=0.5).validate()
     with pytest.raises(NeusogaError, match="outlier_k"):

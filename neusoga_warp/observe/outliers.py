@@ -20,8 +20,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 3.0) -> np.ndarray:
-    """(n,) bool: True for the points the local rule drops (see module docstring).
+def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
+    """(n,) bool: True for the points the local rule drops (see module docstring); the
+    defaults are `Params.outlier_k` and `Params.outlier_ratio`'s.
 
     Deterministic (exact k-d tree queries); O(n k log n).
     """
