@@ -39,6 +39,15 @@ SELECT_GRID = 256
 MAX_SCORE_POINTS = 200_000
 
 
+def describe(auto: dict) -> str:
+    """One line for ``metadata["consensus_auto"]``: the choice and every candidate's F."""
+    return (
+        f"consensus auto: {auto['chosen']} ("
+        + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
+        + f" against the points at {auto['tol']:.3g})"
+    )
+
+
 def select_grid(params) -> int:
     """G of the G^3 grid the candidates are compared on: ``clip(2 R, 64, SELECT_GRID)``."""
     return int(min(SELECT_GRID, max(64, 2 * int(params.raster))))

@@ -153,12 +153,9 @@ def cmd_reconstruct(args) -> int:
     res.timings.stages = {"load": t_load, **res.timings.stages}
     auto = res.model.metadata.get("consensus_auto")
     if auto:
-        _log(
-            args,
-            f"consensus auto: {auto['chosen']} ("
-            + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
-            + f" against the points at {auto['tol']:.3g})",
-        )
+        from .autoselect import describe
+
+        _log(args, describe(auto))
     t1 = time.perf_counter()
     export_mesh(res.mesh, out)
     res.model.metadata.update(

@@ -480,12 +480,9 @@ def reconstruct(
         if gspec == sel:  # the chosen field and mesh were made on the way
             volume, mesh = field, sel_mesh
         if log:
-            sc = model.metadata["consensus_auto"]
-            log(
-                f"consensus auto: {model.params.consensus} ("
-                + ", ".join(f"{m} F={sc[m]['fscore']:.3f}" for m in sc["candidates"])
-                + " against the points)"
-            )
+            from .autoselect import describe
+
+            log(describe(model.metadata["consensus_auto"]))
     if volume is None:
         t0 = time.perf_counter()
         with Progress(gspec.shape[0], "field", enabled=show_progress) as prog:
