@@ -39,6 +39,8 @@ PARAM_HELP = {
     "this many closing radii long, 0..2 (0: off)",
     "sheet_px": "parts of a slice thinner than 2*sheet_px+1 pixels (a sheet seen edge-on) "
     "grow to that thickness (0: off)",
+    "mend_px": "fill a region both neighbouring slices filled and a slice did not, if at "
+    "least 2*mend_px+1 pixels wide (a sparse slab's unclosed ring; 0: off)",
     "outlier_k": "neighbours the local outlier filter compares a point with",
     "outlier_ratio": "drop a point whose k-th neighbour is this many times farther than its "
     "neighbours' own (0: off)",

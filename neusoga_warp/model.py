@@ -60,7 +60,7 @@ class Params:
     )
     simplify_px: float = 0.5  # polygon simplification tolerance, pixels
     radius: int | None = None  # closing radius in pixels; None = adaptive
-    radius_cap: int = 12  # largest adaptive closing radius, pixels
+    radius_cap: int = 6  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
     open_radius_cap: int = 24  # sparse rings that never filled may close up to this radius, px
     chord_factor: float = 2.0  # chords between boundary dots up to this many closing radii (0: off)
@@ -70,6 +70,9 @@ class Params:
     )
     sheet_px: int = (
         1  # parts of a slice thinner than 2*sheet_px+1 pixels grow to that thickness (0: off)
+    )
+    mend_px: int = (
+        2  # fill what both neighbouring slices filled and a slice did not, >= 2*mend_px+1 wide (0: off)
     )
     frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
 
@@ -139,6 +142,10 @@ class Params:
                 f"sheet_px must be an integer in 0..8 (0: off), got {self.sheet_px}",
             ),
             (
+                isinstance(self.mend_px, (int, np.integer)) and 0 <= self.mend_px <= 16,
+                f"mend_px must be an integer in 0..16 (0: off), got {self.mend_px}",
+            ),
+            (
                 isinstance(self.outlier_k, (int, np.integer)) and 1 <= self.outlier_k <= 64,
                 f"outlier_k must be an integer in 1..64, got {self.outlier_k}",
             ),
@@ -178,6 +185,8 @@ class Params:
             del d["chord_factor"]
         if d.get("sheet_px") == 0:
             del d["sheet_px"]
+        if d.get("mend_px") == 0:
+            del d["mend_px"]
         if d.get("outlier_ratio") == 0:
             del d["outlier_ratio"], d["outlier_k"]
         return d
@@ -408,7 +417,7 @@ class Model:
             # a file without chord_factor predates the scallop chords: its
             # sheets were observed without them (Params.to_dict)
             # likewise a file without outlier_ratio predates the outlier filter
-            old = {"chord_factor": 0.0, "outlier_ratio": 0.0, "sheet_px": 0}
+            old = {"chord_factor": 0.0, "outlier_ratio": 0.0, "sheet_px": 0, "mend_px": 0}
             params = Params(**{**old, **pd}).validate()
             views = [
                 Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])

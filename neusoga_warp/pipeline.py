@@ -21,6 +21,7 @@ from .memstat import peak_rss_mib
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
 from .observe import mask_to_rings, normalize, pca_frame, rasterize, slab_layout, solidify
 from .observe.outliers import outlier_mask
+from .observe.solidify import mend_between
 from .observe.raster import pixel_index, raster_counts
 from .progress import NullProgress, Progress
 
@@ -113,7 +114,9 @@ def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, f
     return _observe_crop(mask[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params)
 
 
-def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
+def _observe_crop(
+    crop: np.ndarray, offset: tuple[int, int], params: Params, keep_mask: bool = False
+):
     t0 = time.perf_counter()
     sol = solidify(
         crop,
@@ -127,14 +130,16 @@ def _observe_crop(crop: np.ndarray, offset: tuple[int, int], params: Params):
     rings = mask_to_rings(
         sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=offset
     )
-    return Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
+    out = Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
+    # a slice's solid area travels back for `mend_stack` (slices only)
+    return (*out, (sol.mask, offset)) if keep_mask else out
 
 
 def _observe_task(task):
-    crop, offset, params = task
+    crop, offset, params, *keep = task
     if crop is None:
-        return Sheet([]), 0, 0.0, 0.0
-    return _observe_crop(crop, offset, params)
+        return (Sheet([]), 0, 0.0, 0.0, *([None] if keep and keep[0] else []))
+    return _observe_crop(crop, offset, params, *keep)
 
 
 def observe_plane(
@@ -288,6 +293,7 @@ def _observe_cloud(points, params, progress, timings, workers):
             tasks.append(_crop_task(mask, params))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
+    keep = params.mend_px > 0  # solid areas come back for mend_stack
     for a in range(3):
         with _timer(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
             lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
@@ -297,10 +303,10 @@ def _observe_cloud(points, params, progress, timings, workers):
             for i0, i1 in lay.bounds:
                 counts[a].append(int(i1 - i0))
                 if i1 == i0:
-                    tasks.append((None, (0, 0), params))
+                    tasks.append((None, (0, 0), params, keep))
                 else:
                     mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append(_crop_task(mask, params))
+                    tasks.append((*_crop_task(mask, params), keep))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
     progress.total = len(tasks)
@@ -309,25 +315,32 @@ def _observe_cloud(points, params, progress, timings, workers):
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:
-        for (_, _, ts, tt), st in zip(results, stage_of, strict=True):
+        for (_, _, ts, tt, *_), st in zip(results, stage_of, strict=True):
             timings.add_worker(f"{st}: solidify", ts)
             timings.add_worker(f"{st}: trace+simplify", tt)
         timings.workers = workers
         timings.add("solidify+trace (pool)", wall)
     views = [r[0] for r in results[:3]]
     view_r = [r[1] for r in results[:3]]
-    stacks, radii = [], []
+    stacks, radii, n_mended = [], [], []
     k = 3
     for lay in layouts:
         K = len(lay.positions)
         part = results[k : k + K]
         k += K
+        sheets = [r[0] for r in part]
+        if keep:
+            with _timer(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
+                mended = mend_stack([r[4] for r in part], params)
+            for i, sh in mended.items():
+                sheets[i] = sh
+            n_mended.append(len(mended))
         stacks.append(
             Stack(
                 axis=lay.axis,
                 positions=lay.positions,
                 spacing=lay.spacing,
-                sheets=[r[0] for r in part],
+                sheets=sheets,
             )
         )
         radii.append([r[1] for r in part])
@@ -340,6 +353,8 @@ def _observe_cloud(points, params, progress, timings, workers):
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
+    if keep:
+        meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
     model = Model(
         center=c,
         scale=s,
@@ -350,6 +365,43 @@ def _observe_cloud(points, params, progress, timings, workers):
         rotation=rotation,
     )
     return model, points
+
+
+def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
+    """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
+
+    ``solids``: per slice ``(crop, (i0, j0))`` of its solid area, or None for
+    an empty slice.  Each slice is compared with its two neighbours as
+    observed (a mended slice does not mend the next).
+    """
+    R = params.raster
+
+    def full(k):
+        if k < 0 or k >= len(solids) or solids[k] is None:
+            return None
+        crop, (i0, j0) = solids[k]
+        m = np.zeros((R, R), bool)
+        m[i0 : i0 + crop.shape[0], j0 : j0 + crop.shape[1]] = crop
+        return m
+
+    out = {}
+    prev, cur = None, full(0)
+    for i in range(len(solids)):
+        nxt = full(i + 1)
+        if prev is not None and nxt is not None:
+            here = cur if cur is not None else np.zeros((R, R), bool)
+            new = mend_between(prev, here, nxt, params.mend_px)
+            if new is not None:
+                box = crop_box(new, params)
+                rings = mask_to_rings(
+                    new[box[0] : box[1], box[2] : box[3]],
+                    simplify_px=params.simplify_px,
+                    raster=R,
+                    offset=(box[0], box[2]),
+                )
+                out[i] = Sheet(rings)
+        prev, cur = cur, nxt
+    return out
 
 
 def _crop_task(mask: np.ndarray, params: Params):

@@ -304,6 +304,16 @@ def format_summary(s: dict, title: str = "model") -> str:
         )
     if p.get("sheet_px"):
         lines.append(f"             sheet_px={p['sheet_px']}")
+    if p.get("mend_px"):
+        mended = (s.get("metadata") or {}).get("slices_mended")
+        lines.append(
+            f"             mend_px={p['mend_px']}"
+            + (
+                ": slices mended " + ", ".join(f"{k} {v}" for k, v in mended.items())
+                if mended
+                else ""
+            )
+        )
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
         lines.append(

@@ -264,3 +264,70 @@ def test_sheet_thickening_leaves_thick_parts_alone():
     assert Params().sheet_px == 1
     with pytest.raises(NeusogaError, match="sheet_px"):
         Params(sheet_px=-1).validate()
+
+
+# -- slices mended from their neighbours (Params.mend_px) ----------------------
+def test_mend_between_fills_a_crack_and_leaves_slivers():
+    from neusoga_warp.observe.solidify import mend_between
+
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    prev = (np.abs(uu) < 0.5) & (np.abs(vv) < 0.4)
+    nxt = (np.abs(uu - 0.01) < 0.5) & (np.abs(vv) < 0.4)  # shifted ~1 px
+    empty = np.zeros_like(prev)
+    out = mend_between(prev, empty, nxt, 2)
+    assert iou(out, prev & nxt) > 0.99
+    # a slice one pixel smaller than its neighbours differs by slivers only
+    assert mend_between(prev, ndimage.binary_erosion(prev), nxt, 2) is None
+    assert mend_between(prev, empty, nxt, 0) is None  # off
+    # a region only one neighbour has is no crack
+    assert mend_between(prev, empty, empty, 2) is None
+    assert Params().mend_px == 2
+    with pytest.raises(NeusogaError, match="mend_px"):
+        Params(mend_px=-1).validate()
+
+
+def cube_without_an_edge_strip(n, rng):
+    """Points on the faces of [-1, 1]^3, minus the part of the top face (y = 1)
+    and the upper side faces with |x| < 0.12: the x-slice at x = 0 sees an open
+    U, 58 px across at R = 64, which no closing radius up to the cap bridges."""
+    f = rng.integers(0, 6, n)
+    p = rng.uniform(-1, 1, (n, 3))
+    p[np.arange(n), f // 2] = np.where(f % 2 == 0, -1.0, 1.0)
+    gap = (np.abs(p[:, 0]) < 0.12) & (p[:, 1] > 0.6)
+    return p[~gap]
+
+
+def test_mend_closes_the_crack_one_sparse_slice_cuts_through_the_solid():
+    from neusoga_warp.backends import get_backend
+    from neusoga_warp.model import Model
+    from neusoga_warp.pipeline import build_model
+
+    pts = cube_without_an_edge_strip(12000, np.random.default_rng(8))
+    be = get_backend("numpy")
+    centre = np.zeros((1, 3))
+    got = {}
+    for w in (0, 2):
+        p = Params(raster=64, slices=16, consensus="intersection", mend_px=w)
+        model = build_model(pts, p, workers=1)
+        parts = be.evaluate_points(model, centre, parts=True)
+        got[w] = (float(parts["x"][0]), float(parts["field"][0]), model)
+    assert got[0][0] < 0.5 and got[0][1] < 0.5, got  # the crack (the setup is right)
+    assert got[2][0] > 0.9 and got[2][1] > 0.9, got
+    mended = got[2][2].metadata["slices_mended"]
+    assert 1 <= mended["x"] <= 2, mended  # the slice at x = 0 (and no more than its neighbour)
+    d = got[2][2].to_dict()
+    assert d["params"]["mend_px"] == 2
+    d0 = got[0][2].to_dict()  # off: the key is left out, and a file without it loads as off
+    assert "mend_px" not in d0["params"] and "slices_mended" not in d0["metadata"]
+    assert Model.from_dict(d0).params.mend_px == 0
+
+
+def test_mend_leaves_a_clean_solid_alone():
+    from neusoga_warp.pipeline import build_model
+
+    rng = np.random.default_rng(9)
+    p = rng.normal(size=(12000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    model = build_model(p, Params(raster=64, slices=16, consensus="vote"), workers=1)
+    assert model.metadata["slices_mended"] == {"x": 0, "y": 0, "z": 0}

@@ -143,7 +143,7 @@ def solidify(
     mask: np.ndarray,
     *,
     radius: int | None = None,
-    radius_cap: int = 12,
+    radius_cap: int = 6,
     fill_gain: float = 0.02,
     patience: int = 3,
     thin_factor: float = 3.0,
@@ -231,6 +231,40 @@ def solidify(
     solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
     solid = thicken_sheets(solid, sheet_px)
     return SolidifyResult(solid, best, tried)
+
+
+def mend_between(
+    prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int
+) -> np.ndarray | None:
+    """``cur`` with what both neighbouring slices filled and it did not; None if unchanged.
+
+    A sparse slab whose dotted ring has a gap the closing could not bridge
+    leaves a slice empty where the slices on both sides are solid, and that
+    one slice cuts a crack right through the solid (seen on the bathtub at
+    10k points: two cracks across a closed box).  The region
+    ``prev & nxt & ~cur``, opened by the disk of radius ``w`` (so slivers
+    narrower than ``2 w + 1`` px, where neighbouring outlines differ by a
+    pixel or two, are left alone), is added to ``cur``.  A true gap between
+    two solids that lies within one slice and is empty there is filled too:
+    it is thinner than two slice spacings, which the slabs (each
+    ``2 gamma`` spacings thick) cannot resolve anyway.
+    """
+    if w <= 0:
+        return None
+    add = prev & nxt & ~cur
+    rows, cols = np.flatnonzero(add.any(axis=1)), np.flatnonzero(add.any(axis=0))
+    if len(rows) == 0:
+        return None
+    # the opening on the bounding box of the candidates only (slivers are common)
+    sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    big = np.pad(add[sl], w + 1)
+    core = ndimage.distance_transform_edt(big) > w
+    if not core.any():
+        return None
+    opened = (ndimage.distance_transform_edt(~core) <= w) & big
+    out = cur.copy()
+    out[sl] |= opened[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+    return out
 
 
 def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
