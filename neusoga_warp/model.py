@@ -71,9 +71,9 @@ class Params:
     sheet_px: int = (
         1  # parts of a slice thinner than 2*sheet_px+1 pixels grow to that thickness (0: off)
     )
-    mend_px: int = (
-        2  # fill what both neighbouring slices filled and a slice did not, >= 2*mend_px+1 wide (0: off)
-    )
+    # fill what both neighbouring slices filled and a slice did not, if at least
+    # 2*mend_px+1 px wide (0: off)
+    mend_px: int = 2
     frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
 
     @property

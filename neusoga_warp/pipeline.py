@@ -21,8 +21,8 @@ from .memstat import peak_rss_mib
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
 from .observe import mask_to_rings, normalize, pca_frame, rasterize, slab_layout, solidify
 from .observe.outliers import outlier_mask
-from .observe.solidify import mend_between
 from .observe.raster import pixel_index, raster_counts
+from .observe.solidify import mend_between
 from .progress import NullProgress, Progress
 
 
@@ -131,8 +131,8 @@ def _observe_crop(
         sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=offset
     )
     out = Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
-    # a slice's solid area travels back for `mend_stack` (slices only)
-    return (*out, (sol.mask, offset)) if keep_mask else out
+    # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
+    return (*out, (np.packbits(sol.mask), sol.mask.shape, offset)) if keep_mask else out
 
 
 def _observe_task(task):
@@ -370,18 +370,18 @@ def _observe_cloud(points, params, progress, timings, workers):
 def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
     """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
 
-    ``solids``: per slice ``(crop, (i0, j0))`` of its solid area, or None for
-    an empty slice.  Each slice is compared with its two neighbours as
-    observed (a mended slice does not mend the next).
+    ``solids``: per slice ``(np.packbits(crop), crop.shape, (i0, j0))`` of its
+    solid area, or None for an empty slice.  Each slice is compared with its
+    two neighbours as observed (a mended slice does not mend the next).
     """
     R = params.raster
 
     def full(k):
         if k < 0 or k >= len(solids) or solids[k] is None:
             return None
-        crop, (i0, j0) = solids[k]
+        bits, (h, w), (i0, j0) = solids[k]
         m = np.zeros((R, R), bool)
-        m[i0 : i0 + crop.shape[0], j0 : j0 + crop.shape[1]] = crop
+        m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
         return m
 
     out = {}

@@ -47,6 +47,10 @@ The adaptive radius (decision, see README design notes):
   never reaches 0.5, so the panel vanished from the slice.  Parts thinner
   than ``2 sheet_px + 1`` pixels grow to that thickness (`thicken_sheets`);
   ``sheet_px = 0`` turns it off.
+* slices mended from their neighbours (``mend_px``, `mend_between`, run by
+  the pipeline once a whole stack is solid): where both neighbouring slices
+  filled a region at least ``2 mend_px + 1`` px wide and a slice did not
+  (its sparse ring stayed open), the slice gets it too.
 """
 
 from __future__ import annotations
@@ -233,9 +237,7 @@ def solidify(
     return SolidifyResult(solid, best, tried)
 
 
-def mend_between(
-    prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int
-) -> np.ndarray | None:
+def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> np.ndarray | None:
     """``cur`` with what both neighbouring slices filled and it did not; None if unchanged.
 
     A sparse slab whose dotted ring has a gap the closing could not bridge
