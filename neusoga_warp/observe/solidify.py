@@ -237,6 +237,15 @@ def solidify(
     return SolidifyResult(solid, best, tried)
 
 
+def _opening(big: np.ndarray, w: int) -> np.ndarray:
+    """Opening of ``big`` by the disk of radius ``w`` (erode, then dilate, as EDT
+    thresholds); ``big`` is padded by at least ``w + 1`` background pixels."""
+    core = ndimage.distance_transform_edt(big) > w
+    if not core.any():
+        return np.zeros_like(big)
+    return ndimage.distance_transform_edt(~core) <= w
+
+
 def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> np.ndarray | None:
     """``cur`` with what both neighbouring slices filled and it did not; None if unchanged.
 
@@ -259,11 +268,9 @@ def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> 
         return None
     # the opening on the bounding box of the candidates only (slivers are common)
     sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    big = np.pad(add[sl], w + 1)
-    core = ndimage.distance_transform_edt(big) > w
-    if not core.any():
+    opened = _opening(np.pad(add[sl], w + 1), w)
+    if not opened.any():
         return None
-    opened = (ndimage.distance_transform_edt(~core) <= w) & big
     out = cur.copy()
     out[sl] |= opened[w + 1 : -(w + 1), w + 1 : -(w + 1)]
     return out
@@ -278,9 +285,7 @@ def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
     if w <= 0 or not solid.any():
         return solid
     big = np.pad(solid, w + 1)
-    core = ndimage.distance_transform_edt(big) > w
-    opened = ndimage.distance_transform_edt(~core) <= w if core.any() else np.zeros_like(big)
-    thin = big & ~opened
+    thin = big & ~_opening(big, w)
     if not thin.any():
         return solid
     out = big | (ndimage.distance_transform_edt(~thin) <= w)
