@@ -834,7 +834,7 @@ def add_arguments(p) -> None:
         "--workers", type=int, default=None, help="observation processes (default: cores)"
     )
     p.add_argument("--max-memory", default=None, help="chunking budget, e.g. 512M, 2G")
-    p.add_argument("--mesh-method", default="auto", choices=["auto", "skimage", "warp"])
+    p.add_argument("--mesh-method", default="auto", choices=["auto", "vtk", "skimage", "warp"])
     p.add_argument("--no-open3d", dest="open3d", action="store_false", help="skip Open3D Poisson")
     p.add_argument("--poisson-depths", type=int, nargs="+", default=[8, 9])
     p.add_argument(

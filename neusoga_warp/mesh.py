@@ -1,10 +1,15 @@
 """Meshing (SPEC 8): marching cubes on the padded grid, outward faces, world coordinates.
 
-Two marching-cubes implementations behind one function:
+Three marching-cubes implementations behind one function:
 
-* ``"skimage"``: scikit-image's Lewiner marching cubes (single-threaded C);
-  the fastest choice on a CPU (256^3: ~0.5 s, Warp's CPU kernel ~3.7 s on
-  the 2-core development machine).
+* ``"vtk"``: VTK's flying edges (``vtkFlyingEdges3D``, the ``[fast]``
+  extra); the fastest on a CPU, used by ``auto`` whenever ``vtk`` imports
+  (256^3 bunny field: 0.13 s against scikit-image's 0.63 s, 512^3: 0.59 s
+  against 2.58 s, on the shared 2-core development machine; README
+  "Marching cubes").
+* ``"skimage"``: scikit-image's Lewiner marching cubes (single-threaded C),
+  the reference the tests compare the others with, and the fallback when
+  ``vtk`` is not installed.
 * ``"warp"``: Warp's ``IsoSurfaceMarchingCubes`` (classic tables, consistent
   face decisions, watertight); the choice when a CUDA device is given.
 
@@ -32,13 +37,51 @@ from .grid import GridSpec, default_max_memory
 from .io import atomic_path
 
 MESH_FORMATS = {".ply", ".stl", ".obj", ".off", ".glb"}
-MC_METHODS = ("auto", "skimage", "warp")
+MC_METHODS = ("auto", "vtk", "skimage", "warp")
 #: field-value gap kept between any sample and the level (see `_padded_slab`)
 LEVEL_GAP = 1e-3
 #: bytes per voxel of one marching-cubes slab: the padded float32 copy plus
 #: the implementation's working arrays (measured: skimage ~2x the input,
 #: Warp ~13 int32 per node for the edge/vertex/face index arrays)
-MC_BYTES_PER_VOXEL = {"skimage": 12, "warp": 64}
+MC_BYTES_PER_VOXEL = {"skimage": 12, "vtk": 8, "warp": 64}
+#: x-planes of the volume padded and nudged at a time (`_padded_slab`): bounds the temporaries
+PAD_PLANES = 32
+
+
+def vtk_available() -> bool:
+    """True when VTK's flying edges can be imported (the ``[fast]`` extra)."""
+    try:
+        import vtkmodules.vtkFiltersCore  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_method(method: str = "auto", device: str | None = None) -> str:
+    """The marching cubes ``method="auto"`` runs: Warp's on a CUDA ``device``, else VTK's
+    flying edges when installed, else scikit-image's; a named method is returned as is."""
+    if method not in MC_METHODS:
+        raise NeusogaError(f"unknown marching-cubes method {method!r}; use one of {MC_METHODS}")
+    if method != "auto":
+        if method == "vtk" and not vtk_available():
+            raise NeusogaError(
+                "marching-cubes method 'vtk' needs VTK: pip install 'neusoga-warp[fast]' (or vtk)"
+            )
+        return method
+    if device is not None and str(device).startswith("cuda"):
+        return "warp"
+    return "vtk" if vtk_available() else "skimage"
+
+
+def signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
+    """Enclosed volume of a closed triangle mesh, positive for outward faces
+    (divergence theorem, sum of ``det(a, b, c) / 6``); a tenth of trimesh's
+    ``volume`` cost, which integrates every mass property."""
+    if len(faces) == 0:
+        return 0.0
+    v = np.asarray(verts, dtype=np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0
 
 
 def mesh_from_field(
@@ -66,8 +109,9 @@ def mesh_from_field(
     volume : (nx, ny, nz) float, C order [x, y, z], samples of ``grid``
     rotation : (3, 3) float, optional
         Rows: the model frame's axes in world coordinates (``Model.rotation``).
-    method : {"auto", "skimage", "warp"}
-        ``auto``: Warp on a CUDA ``device``, scikit-image otherwise.
+    method : {"auto", "vtk", "skimage", "warp"}
+        ``auto``: Warp on a CUDA ``device``, else VTK's flying edges when
+        installed, else scikit-image (`resolve_method`).
     device : str, optional
         Warp device for ``method="warp"`` (default ``cuda`` when present, else ``cpu``).
     max_memory : int, optional
@@ -83,15 +127,12 @@ def mesh_from_field(
     vol = np.asarray(volume)
     if vol.shape != grid.shape:
         raise NeusogaError(f"volume shape {vol.shape} does not match grid {grid.shape}")
-    if method not in MC_METHODS:
-        raise NeusogaError(f"unknown marching-cubes method {method!r}; use one of {MC_METHODS}")
+    method = resolve_method(method, device)
     vmax = float(np.nanmax(vol)) if vol.size else 0.0
     if not vmax > level:
         raise NeusogaError(
             f"the field never exceeds {level} (max {vmax:.3g}): the reconstruction has no surface"
         )
-    if method == "auto":
-        method = "warp" if device is not None and str(device).startswith("cuda") else "skimage"
     verts, faces = marching_cubes_chunked(
         vol, level, method=method, device=device, max_memory=max_memory
     )
@@ -105,10 +146,9 @@ def mesh_from_field(
             raise NeusogaError(f"rotation must be a 3x3 matrix, got shape {rot.shape}")
         if not np.array_equal(rot, np.eye(3)):
             world = world @ rot  # a rotation keeps the orientation: no face flip
-    mesh = trimesh.Trimesh(vertices=world, faces=faces, process=False)
-    if mesh.volume < 0:
-        mesh.invert()
-    return mesh
+    if signed_volume(verts, faces) < 0:  # index coordinates: same sign as world ones
+        faces = np.ascontiguousarray(faces[:, ::-1])
+    return trimesh.Trimesh(vertices=world, faces=faces, process=False)
 
 
 def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
@@ -128,10 +168,14 @@ def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
     if s1 >= s0:
         out[s0 + 1 - a : s1 + 2 - a, 1:-1, 1:-1] = vol[s0 : s1 + 1]
     lv, gap = np.float32(level), np.float32(LEVEL_GAP)
-    near = np.abs(out - lv) < gap
-    if near.any():
-        vals = out[near]
-        out[near] = np.where(vals > lv, lv + gap, lv - gap)
+    # the zero padding needs a look only when it is near the level itself
+    inner = out if abs(lv) < gap else out[:, 1:-1, 1:-1]
+    for i in range(0, out.shape[0], PAD_PLANES):  # a few planes at a time: small temporaries
+        s = inner[i : i + PAD_PLANES]
+        near = np.abs(s - lv) < gap
+        if near.any():
+            vals = s[near]
+            s[near] = np.where(vals > lv, lv + gap, lv - gap)
     return out
 
 
@@ -143,6 +187,34 @@ def _mc_skimage(slab: np.ndarray, level: float, x0: int):
     v[:, 0] += x0
     # scikit-image winds faces for gradient descent (inside low); ours is inside high
     return v, np.ascontiguousarray(faces[:, ::-1], dtype=np.int64)
+
+
+def _mc_vtk(slab: np.ndarray, level: float, x0: int):
+    from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
+    from vtkmodules.vtkCommonDataModel import vtkImageData
+    from vtkmodules.vtkFiltersCore import vtkFlyingEdges3D
+
+    nx, ny, nz = slab.shape
+    img = vtkImageData()
+    img.SetDimensions(nz, ny, nx)  # VTK runs x fastest: our z is its x
+    flat = np.ascontiguousarray(slab).ravel()
+    img.GetPointData().SetScalars(numpy_to_vtk(flat, deep=False))
+    fe = vtkFlyingEdges3D()
+    fe.SetInputData(img)
+    fe.SetValue(0, float(level))
+    fe.ComputeNormalsOff()
+    fe.ComputeGradientsOff()
+    fe.ComputeScalarsOff()
+    fe.Update()
+    out = fe.GetOutput()
+    if out.GetNumberOfPoints() == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    v = vtk_to_numpy(out.GetPoints().GetData())[:, ::-1].astype(np.float64)
+    v[:, 0] += x0
+    f = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).reshape(-1, 3).astype(np.int64)
+    del flat  # the image borrowed its memory until here
+    # reversing the axes mirrors the mesh: VTK's outward faces come back inward
+    return v, np.ascontiguousarray(f[:, ::-1])
 
 
 def _mc_warp(slab: np.ndarray, level: float, x0: int, device: str | None):
@@ -203,7 +275,7 @@ def marching_cubes_chunked(
     verts : (v, 3) float64, padded index coordinates
     faces : (f, 3) int64, outward for ``{F > level}``
     """
-    if method not in ("skimage", "warp"):
+    if method not in ("skimage", "vtk", "warp"):
         raise NeusogaError(f"unknown marching-cubes method {method!r}")
     vol = np.asarray(volume)
     npad = vol.shape[0] + 2
@@ -220,6 +292,8 @@ def marching_cubes_chunked(
             v, f = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # no surface crosses it
         elif method == "skimage":
             v, f = _mc_skimage(slab, level, a)
+        elif method == "vtk":
+            v, f = _mc_vtk(slab, level, a)
         else:
             v, f = _mc_warp(slab, level, a, device)
         del slab

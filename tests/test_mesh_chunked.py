@@ -11,7 +11,13 @@ from scipy.spatial import cKDTree
 
 from neusoga_warp.errors import NeusogaError
 from neusoga_warp.grid import GridSpec
-from neusoga_warp.mesh import LEVEL_GAP, marching_cubes_chunked, mesh_from_field
+from neusoga_warp.mesh import (
+    LEVEL_GAP,
+    MC_BYTES_PER_VOXEL,
+    marching_cubes_chunked,
+    mesh_from_field,
+    vtk_available,
+)
 
 #: vertex positions of chunked and one-shot meshes differ only by float32
 #: rounding of the slab-local coordinates (index units, |x| <= 50 here)
@@ -35,6 +41,8 @@ def noise_field(G: int) -> np.ndarray:
 
 def _methods():
     out = [pytest.param("skimage", id="skimage")]
+    if vtk_available():
+        out.append(pytest.param("vtk", id="vtk"))
     try:
         import warp  # noqa: F401
 
@@ -62,7 +70,7 @@ def test_chunked_equals_one_shot(method, field):
     device = "cpu" if method == "warp" else None
     v1, f1 = marching_cubes_chunked(vol, 0.5, method=method, device=device, max_memory=1 << 40)
     # a budget of ~3 padded planes per slab: ~20 slabs, ~20 welded layers
-    budget = 3 * _plane_bytes(G) * (12 if method == "skimage" else 64)
+    budget = 3 * _plane_bytes(G) * MC_BYTES_PER_VOXEL[method]
     v2, f2 = marching_cubes_chunked(vol, 0.5, method=method, device=device, max_memory=budget)
     assert len(v2) == len(v1)
     assert len(f2) == len(f1)
@@ -85,7 +93,13 @@ def test_torus_mesh_watertight_outward(method):
     dev = "cpu" if method == "warp" else None
     one = mesh_from_field(vol, grid, center, scale, method=method, device=dev)
     chunked = mesh_from_field(
-        vol, grid, center, scale, method=method, device=dev, max_memory=4 * _plane_bytes(G) * 64
+        vol,
+        grid,
+        center,
+        scale,
+        method=method,
+        device=dev,
+        max_memory=4 * _plane_bytes(G) * MC_BYTES_PER_VOXEL[method],
     )
     for m in (one, chunked):
         assert m.is_watertight
