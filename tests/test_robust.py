@@ -331,3 +331,31 @@ def test_mend_leaves_a_clean_solid_alone():
     p /= np.linalg.norm(p, axis=1, keepdims=True)
     model = build_model(p, Params(raster=64, slices=16, consensus="vote"), workers=1)
     assert model.metadata["slices_mended"] == {"x": 0, "y": 0, "z": 0}
+
+
+@pytest.mark.parametrize("k", [8, 5])
+def test_outlier_mask_equals_the_plain_rule(k, monkeypatch):
+    # Morton order, blocked queries and the sort-median give the rule's mask exactly
+    from neusoga_warp.observe import outliers
+
+    rng = np.random.default_rng(11)
+    surf, strays = outlier_cloud(rng)
+    noise = rng.normal(0.0, 0.02, surf.shape)  # distinct distances: no ties at rank k
+    cloud = np.concatenate([surf + noise, strays, surf[:500] + noise[:500]])  # 500 duplicates
+    cloud = cloud * np.array([3.0, 1.0, 0.2]) + np.array([5.0, -2.0, 1e3])  # any box
+    ref = outliers.outlier_mask_reference(cloud, k=k, ratio=2.0)
+    assert 10 < ref.sum() < 200  # the rule drops the strays, not the cloud
+    monkeypatch.setattr(outliers, "QUERY_BLOCK", 997)  # many blocks, a ragged last one
+    np.testing.assert_array_equal(outliers.outlier_mask(cloud, k=k, ratio=2.0), ref)
+    perm = rng.permutation(len(cloud))  # the input order does not matter
+    np.testing.assert_array_equal(outliers.outlier_mask(cloud[perm], k=k), ref[perm])
+
+
+def test_morton_order_is_a_permutation_along_the_curve():
+    from neusoga_warp.observe.outliers import morton_order
+
+    g = np.stack(np.meshgrid(*[np.arange(4.0)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    order = morton_order(g[::-1], bits=2)
+    assert sorted(order) == list(range(64))
+    # the first 8 of a 4^3 grid in Z order: the 2^3 corner block at the origin
+    assert g[::-1][order[:8]].max() == 1.0 and g[::-1][order[8:]].max(axis=1).min() >= 1.0
