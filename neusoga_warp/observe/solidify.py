@@ -8,7 +8,13 @@ Dilation and erosion by a disk are thresholds of Euclidean distance
 transforms (``dilate(M, D_r) = {x : dist(x, M) <= r}``, ``erode(X, D_r) =
 {x : dist(x, not X) > r}``), which is exact for the disk ``x^2 + y^2 <= r^2``
 that scikit-image's ``disk(r)`` uses, and lets every candidate radius reuse one
-transform of the mask.
+transform of the mask.  The transforms are squared distances (`sq_edt`:
+the ``edt`` package's, ~2x faster than SciPy's, or SciPy's squared and
+rounded), compared with ``r^2``: exact integers, so ``d^2 <= r^2`` is the same
+test as ``d <= r`` on SciPy's float distance, bit for bit.  Each radius's
+closing is computed once (`solidify` keeps the dilation, fill and result of
+every radius it tried), and radius 1 uses the 3x3 cross (the disk
+``x^2 + y^2 <= 1``) directly.
 
 The adaptive radius (decision, see README design notes):
 
@@ -68,6 +74,51 @@ class SolidifyResult:
     tried: list[tuple]  # (r, components, dilated area, filled area) per radius tried
 
 
+def sq_edt(mask: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distance of every True pixel to the nearest False one (0 on
+    False), exact integers; pixels outside the image are not background.
+
+    The ``edt`` package (the ``[fast]`` extra) when installed, else SciPy's
+    distance transform squared and rounded (its float distances are square
+    roots of exact integers).  An image without a False pixel goes to SciPy
+    (``edt`` returns infinity there).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if _edt is not None and not mask.all():
+        return _edt.edtsq(mask, black_border=False, parallel=1)
+    d = ndimage.distance_transform_edt(mask)
+    return np.rint(d * d)
+
+
+def _load_edt():
+    try:
+        import edt
+    except ImportError:
+        return None
+    return edt
+
+
+_edt = _load_edt()
+_CROSS = ndimage.generate_binary_structure(2, 1)
+
+
+def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
+    """``{x : dist(x, mask) <= r}`` (``d2_out``: `sq_edt` of ``~mask``, if at hand)."""
+    if d2_out is not None:
+        return d2_out <= r * r
+    if r == 1:  # the disk x^2 + y^2 <= 1 is the 3x3 cross
+        return ndimage.binary_dilation(mask, structure=_CROSS)
+    return sq_edt(~mask) <= r * r
+
+
+def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
+    """``{x : dist(x, ~mask) > r}``; ``mask`` has background within ``r`` of its edge
+    pixels (padded) so that the image border plays no part."""
+    if r == 1:
+        return ndimage.binary_erosion(mask, structure=_CROSS)
+    return sq_edt(mask) > r * r
+
+
 def point_spacing_px(mask: np.ndarray) -> float:
     """90th percentile nearest-neighbour distance between occupied pixels (pixels)."""
     from scipy.spatial import cKDTree
@@ -99,29 +150,53 @@ def _perimeter(mask: np.ndarray) -> int:
     return int(mask.sum() - inner.sum())
 
 
-def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None):
+def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None, filled=None):
     """erode(fill_holes(dilate(M, r)), r) on ``mask`` already padded by >= r + 1.
 
+    ``dist_out``: `sq_edt` of ``~mask`` (squared distances), if at hand;
+    ``filled``: ``fill_holes(dilate(M, r))``, if at hand.
     Returns (solid, fill_gain_pixels).
     """
     if r == 0:
         filled = fill_holes(mask)
         return filled, int(filled.sum() - mask.sum())
-    if dist_out is None:
-        dist_out = ndimage.distance_transform_edt(~mask)
-    dil = dist_out <= r
-    filled = fill_holes(dil)
+    dil = dilate_disk(mask, r, dist_out)
+    if filled is None:
+        filled = fill_holes(dil)
     gain = int(filled.sum() - dil.sum())
-    solid = ndimage.distance_transform_edt(filled) > r
-    return solid, gain
+    return erode_disk(filled, r), gain
 
 
-def _stats(big: np.ndarray, r: int, dist_out: np.ndarray) -> tuple[int, int, int]:
-    """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
-    dil = dist_out <= r
-    _, ncomp = ndimage.label(dil)
-    filled_area = int(fill_holes(dil).sum())
-    return int(ncomp), int(dil.sum()), filled_area
+class _Radii:
+    """The closing of one padded mask at each radius, each step computed once."""
+
+    def __init__(self, big: np.ndarray, dist_out: np.ndarray | None):
+        self.big, self.dist_out = big, dist_out
+        self._dil, self._filled, self._stats, self._solid = {}, {}, {}, {}
+
+    def dil(self, r: int) -> np.ndarray:
+        if r not in self._dil:
+            self._dil[r] = dilate_disk(self.big, r, self.dist_out)
+        return self._dil[r]
+
+    def filled(self, r: int) -> np.ndarray:
+        if r not in self._filled:
+            self._filled[r] = fill_holes(self.dil(r))
+        return self._filled[r]
+
+    def stats(self, r: int) -> tuple[int, int, int]:
+        """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
+        if r not in self._stats:
+            dil = self.dil(r)
+            _, ncomp = ndimage.label(dil)
+            self._stats[r] = (int(ncomp), int(dil.sum()), int(self.filled(r).sum()))
+        return self._stats[r]
+
+    def solid(self, r: int) -> np.ndarray:
+        """``close_fill(big, r)[0]``."""
+        if r not in self._solid:
+            self._solid[r] = close_fill(self.big, 0)[0] if r == 0 else erode_disk(self.filled(r), r)
+        return self._solid[r]
 
 
 def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -186,14 +261,15 @@ def solidify(
     rescue = radius is None and open_radius_cap > cap
     pad = (open_radius_cap if rescue else cap) + 1
     big = np.pad(mask, pad)
-    dist_out = ndimage.distance_transform_edt(~big) if cap > 0 else None
+    dist_out = sq_edt(~big) if cap > 0 else None
+    radii = _Radii(big, dist_out)
     tried = []
     if radius is not None:
         best = radius
     else:
         r = int(min(cap, max(1, np.ceil(point_spacing_px(mask) / 2.0))))
         best = r
-        cur = _stats(big, r, dist_out)
+        cur = radii.stats(r)
         tried.append((r, *cur))
         stable = 0
         open_at: dict[int, bool] = {}
@@ -201,15 +277,15 @@ def solidify(
         def still_open(rb: int) -> bool:
             """The result at radius rb is a thin band that filling did not fill."""
             if rb not in open_at:
-                _, dil_area, filled_area = _stats(big, rb, dist_out)
-                solid, _ = close_fill(big, rb, dist_out)
+                _, dil_area, filled_area = radii.stats(rb)
+                solid = radii.solid(rb)
                 thick = 2.0 * solid.sum() / max(_perimeter(solid), 1)
                 unfilled = filled_area - dil_area < fill_gain * filled_area
                 open_at[rb] = unfilled and thick < thin_factor * (rb + 1)
             return open_at[rb]
 
         while r < cap:
-            nxt = _stats(big, r + 1, dist_out)
+            nxt = radii.stats(r + 1)
             tried.append((r + 1, *nxt))
             merged = nxt[0] < cur[0]
             jump = (nxt[2] - cur[2]) - (nxt[1] - cur[1]) > fill_gain * nxt[2]
@@ -223,12 +299,12 @@ def solidify(
         if rescue and all(t[3] - t[2] <= fill_gain * t[3] for t in tried):
             # nothing ever filled: an open band, or a ring with gaps > 2 * cap
             for rr in range(r + 1, open_radius_cap + 1):
-                nxt = _stats(big, rr, dist_out)
+                nxt = radii.stats(rr)
                 tried.append((rr, *nxt))
                 if nxt[2] - nxt[1] >= open_fill * nxt[2]:
                     best = rr
                     break
-    solid, _ = close_fill(big, best, dist_out)
+    solid = radii.solid(best)
     if rescue and best < open_radius_cap:
         solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
     solid = bridge_chords(solid, big, best, chord_factor)
@@ -240,10 +316,10 @@ def solidify(
 def _opening(big: np.ndarray, w: int) -> np.ndarray:
     """Opening of ``big`` by the disk of radius ``w`` (erode, then dilate, as EDT
     thresholds); ``big`` is padded by at least ``w + 1`` background pixels."""
-    core = ndimage.distance_transform_edt(big) > w
+    core = erode_disk(big, w)
     if not core.any():
         return np.zeros_like(big)
-    return ndimage.distance_transform_edt(~core) <= w
+    return dilate_disk(core, w)
 
 
 def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> np.ndarray | None:
@@ -288,7 +364,7 @@ def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
     thin = big & ~_opening(big, w)
     if not thin.any():
         return solid
-    out = big | (ndimage.distance_transform_edt(~thin) <= w)
+    out = big | dilate_disk(thin, w)
     return out[w + 1 : w + 1 + solid.shape[0], w + 1 : w + 1 + solid.shape[1]]
 
 
@@ -328,13 +404,13 @@ def rescue_open_parts(
     if not thin.any():
         return solid
     dots = mask & thin[lab]
-    dist = ndimage.distance_transform_edt(~dots)
+    dist = sq_edt(~dots)
     for rr in range(r + 1, open_radius_cap + 1):
-        dil = dist <= rr
+        dil = dist <= rr * rr
         filled = fill_holes(dil)
         area = int(filled.sum())
         if area - int(dil.sum()) >= open_fill * area:
-            return solid | (ndimage.distance_transform_edt(filled) > rr)
+            return solid | erode_disk(filled, rr)
     return solid
 
 
