@@ -20,8 +20,8 @@ the last three at ``--noise-points`` (default 10k).
 Methods, one row each: our three consensus modes (one observation, one
 ``evaluate_grid(parts=True)``, combined with ``reference.consensus``), ``auto``
 (whichever of vote, intersection and hull `neusoga_warp.autoselect` picks against
-the input points, from the same parts; its time includes meshing and scoring
-both) and the peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
+the input points, on its coarse grid; its time includes that choice) and the
+peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
 and oriented with ``orient_normals_consistent_tangent_plane(15)``), the same
 with the vertices of the lowest 5% Poisson density removed, ball pivoting
 (radii 1, 2, 4 x the mean neighbour spacing) and the alpha shape (alpha = 4 x
@@ -188,29 +188,22 @@ def run_ours(points, grid, params, backend):
             mesh, err = None, str(exc)
         out[mode] = (mesh, t_obs + t_field + time.perf_counter() - t0, err)
     # auto (neusoga_warp.autoselect): the library's choice against the points the
-    # outlier filter kept (as build_model makes it), on this same 256^3 grid; its
-    # time includes meshing and scoring every candidate
+    # outlier filter kept (as build_model makes it), on the coarse select_grid as
+    # resolve_consensus makes it; the winner's mesh on this grid is the one above.
+    # Its time: the coarse fields, meshes and scores, plus the winner's own meshing
     from neusoga_warp.autoselect import choose_consensus, select_grid
     from neusoga_warp.observe.outliers import outlier_mask
 
     t0 = time.perf_counter()
-    if grid == select_grid(model.params):
-        p = model.params
-        kept = points[~outlier_mask(points, k=p.outlier_k, ratio=p.outlier_ratio)]
-
-        def combine(m):
-            return ref.consensus_from_parts(parts, m, p.eps)
-
-        mode, scores, _, meshes = choose_consensus(model, kept, combine, g)
-        mesh = meshes[mode]
-        out["auto"] = (
-            mesh,
-            t_obs + t_field + time.perf_counter() - t0,
-            None if mesh is not None else "empty mesh",
-        )
-        model.metadata["consensus_auto"] = {"chosen": mode, **scores}
-    else:
-        out["auto"] = (None, 0.0, f"auto is chosen on a {select_grid(model.params)}^3 grid only")
+    p = model.params
+    kept = points[~outlier_mask(points, k=p.outlier_k, ratio=p.outlier_ratio)]
+    gc = GridSpec.cube(select_grid(p))
+    mode, scores, _, _ = choose_consensus(
+        model, kept, lambda m: backend.evaluate_grid(model, gc, consensus=m), gc
+    )
+    mesh, t_mode, err = out[mode]
+    out["auto"] = (mesh, t_mode + time.perf_counter() - t0, err)
+    model.metadata["consensus_auto"] = {"chosen": mode, **scores}
     return out, model
 
 

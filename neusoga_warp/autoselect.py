@@ -18,10 +18,20 @@ points* (never against any ground truth):
   cloud, the tolerance the quality benchmark reports, or 2.5 median point
   spacings where the cloud is sparser than that (`score_tolerance`).
 
-Candidates are evaluated and meshed on one grid whatever the output grid:
-`select_grid`, ``2 R`` for raster resolution ``R`` (twice the resolution
-the sheets were observed at), at least 64 and at most `SELECT_GRID` (256,
-the default raster's).  Ties go to the earlier candidate.
+Candidates are compared on one coarse grid whatever the output grid:
+`select_grid`, the raster resolution ``R`` (the resolution the sheets were
+observed at), at least 64 and at most `SELECT_GRID` (128, the default
+raster's).  The three axis volumes and views are the same for every mode,
+so they are evaluated once (``evaluate_grid(parts=True)``) and combined per
+mode (`neusoga_warp.reference.consensus_from_parts`); each candidate is
+meshed on that grid and scored; only the winner is evaluated and meshed at
+the output grid (`neusoga_warp.pipeline.reconstruct`), so the choice costs
+about one eighth of a 256^3 meshing per candidate, not a full one.  Until
+issue 15 the candidates were meshed at ``2 R`` (256^3); on the dev set the
+coarse choice picks the same mode in all but the cases the README lists
+("Consensus choice"), each a near tie.  Candidates within `TIE_F` of the
+best F are a tie, and ties go to the earlier candidate: with 30k surface
+samples an F is uncertain by ~0.001, so a closer lead is noise.
 The chosen mode is written into the model's parameters, and the scores into
 ``metadata["consensus_auto"]``, so a saved model re-evaluates the same way
 at any resolution, without the points.
@@ -35,8 +45,15 @@ from .errors import NeusogaError
 
 #: candidate modes, in order of preference on a tie
 CANDIDATES = ("vote", "intersection", "hull")
-SELECT_GRID = 256
+SELECT_GRID = 128
+#: points `score_points` keeps by default (stride beyond)
 MAX_SCORE_POINTS = 200_000
+#: surface samples per candidate mesh, and points (stride beyond) each is scored against
+#: (issue 15: 100k and 200k before; bench/consensus_choice.py, README "Consensus choice")
+SCORE_SAMPLES = 30_000
+SCORE_POINTS = 30_000
+#: F-scores this close to the best are a tie (the earliest candidate wins)
+TIE_F = 0.002
 
 
 def describe(auto: dict) -> str:
@@ -49,21 +66,28 @@ def describe(auto: dict) -> str:
 
 
 def select_grid(params) -> int:
-    """G of the G^3 grid the candidates are compared on: ``clip(2 R, 64, SELECT_GRID)``."""
-    return int(min(SELECT_GRID, max(64, 2 * int(params.raster))))
+    """G of the G^3 grid the candidates are compared on: ``clip(R, 64, SELECT_GRID)``."""
+    return int(min(SELECT_GRID, max(64, int(params.raster))))
 
 
-def score_points(points) -> np.ndarray:
+def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
     """The cloud the candidates are scored against: every point, or an even stride
-    through it down to `MAX_SCORE_POINTS` (deterministic)."""
+    through it down to ``max_points`` (deterministic)."""
     pts = np.asarray(points, dtype=np.float64)
-    if len(pts) > MAX_SCORE_POINTS:
-        pts = pts[:: -(-len(pts) // MAX_SCORE_POINTS)]
+    if len(pts) > max_points:
+        pts = pts[:: -(-len(pts) // max_points)]
     return pts
 
 
 def fit_to_points(
-    mesh, points, tol: float, *, samples: int = 100_000, seed: int = 0, tree=None
+    mesh,
+    points,
+    tol: float,
+    *,
+    samples: int = SCORE_SAMPLES,
+    seed: int = 0,
+    tree=None,
+    max_points: int = SCORE_POINTS,
 ) -> dict:
     """{"precision", "recall", "fscore"} of ``mesh`` against the cloud ``points`` at ``tol``
     (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
@@ -71,7 +95,7 @@ def fit_to_points(
 
     from .metrics import sample_with_normals
 
-    pts = score_points(points)
+    pts = score_points(points, max_points)
     surf, _ = sample_with_normals(mesh, samples, seed=seed)
     d_sp, _ = (cKDTree(pts) if tree is None else tree).query(surf, workers=-1)
     d_ps, _ = cKDTree(surf).query(pts, workers=-1)
@@ -107,7 +131,16 @@ def score_tolerance(
 
 
 def choose_consensus(
-    model, points, evaluate, grid, *, candidates=CANDIDATES, tol_frac=0.01, mesh_kw=None
+    model,
+    points,
+    evaluate,
+    grid,
+    *,
+    candidates=CANDIDATES,
+    tol_frac=0.01,
+    mesh_kw=None,
+    samples: int = SCORE_SAMPLES,
+    max_points: int = SCORE_POINTS,
 ):
     """(mode, scores, fields, meshes): the best-fitting candidate, every candidate's
     scores (and ``tol``), field on ``grid`` and mesh (None where it has no surface).
@@ -115,13 +148,17 @@ def choose_consensus(
     ``evaluate(mode)`` returns the model's field on ``grid`` under that
     consensus mode (a backend's ``evaluate_grid``, or ``consensus_from_parts``
     of parts already computed).  A candidate whose field meshes to nothing
-    scores 0.
+    scores 0.  ``samples`` surface samples of each candidate are scored against
+    ``max_points`` of the points (an even stride), and the tolerance's spacing
+    term is measured on those same points: a stride sparser than the cloud
+    widens the tolerance with it, so the surface is not faulted for the gaps
+    the stride made.
     """
     from scipy.spatial import cKDTree
 
     from .mesh import mesh_from_field
 
-    points = score_points(points)
+    points = score_points(points, max_points)
     tree = cKDTree(points)  # shared by the tolerance and every candidate's score
     tol = score_tolerance(model, points, tol_frac, tree=tree)
     scores, fields, meshes = {}, {}, {}
@@ -140,6 +177,9 @@ def choose_consensus(
         if mesh is None:
             scores[mode] = {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
         else:
-            scores[mode] = fit_to_points(mesh, points, tol, tree=tree)
-    best = max(candidates, key=lambda m: (scores[m]["fscore"], -candidates.index(m)))
+            scores[mode] = fit_to_points(
+                mesh, points, tol, tree=tree, samples=samples, max_points=max_points
+            )
+    top = max(scores[m]["fscore"] for m in candidates)
+    best = next(m for m in candidates if scores[m]["fscore"] >= top - TIE_F)
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes

@@ -438,20 +438,40 @@ def resolve_consensus(
 
     from .autoselect import CANDIDATES, choose_consensus, select_grid
     from .backends import get_backend
+    from .reference import consensus_from_parts
 
     if model.params.consensus != "auto":
         return None, None, None
     be = get_backend(backend) if isinstance(backend, str) else backend
     sel = GridSpec.cube(select_grid(model.params))
     field_s = []
+    parts = {}
 
     def evaluate(mode):
         t0 = time.perf_counter()
-        with Progress(sel.shape[0], f"field ({mode})", enabled=show_progress) as prog:
-            f = be.evaluate_grid(model, sel, consensus=mode, max_memory=max_memory, progress=prog)
+        if be.name == "numpy":
+            # NumPy computes every part for any mode: evaluate them once, combine per mode
+            if not parts:
+                with Progress(sel.shape[0], "field (parts)", enabled=show_progress) as prog:
+                    parts.update(
+                        be.evaluate_grid(
+                            model,
+                            sel,
+                            parts=True,
+                            consensus=mode,
+                            max_memory=max_memory,
+                            progress=prog,
+                        )
+                    )
+            f = consensus_from_parts(parts, mode, model.params.eps).astype(np.float32)
+        else:  # a kernel evaluates one mode faster than NumPy combines the parts
+            with Progress(sel.shape[0], f"field ({mode})", enabled=show_progress) as prog:
+                f = be.evaluate_grid(
+                    model, sel, consensus=mode, max_memory=max_memory, progress=prog
+                )
         field_s.append(time.perf_counter() - t0)
         if timings is not None:
-            timings.add(f"field {mode} ({be.label})", field_s[-1])
+            timings.add(f"field {mode} ({be.label}, {sel.shape[0]}^3)", field_s[-1])
         return f
 
     mesh_kw = {
@@ -462,7 +482,10 @@ def resolve_consensus(
     t0 = time.perf_counter()
     mode, scores, fields, meshes = choose_consensus(model, points, evaluate, sel, mesh_kw=mesh_kw)
     if timings is not None:
-        timings.add("consensus auto: mesh + score", time.perf_counter() - t0 - sum(field_s))
+        timings.add(
+            f"consensus auto: mesh + score ({sel.shape[0]}^3)",
+            time.perf_counter() - t0 - sum(field_s),
+        )
     model.params = replace(model.params, consensus=mode)
     model.metadata["consensus_auto"] = {"chosen": mode, "candidates": list(CANDIDATES), **scores}
     return sel, fields[mode], meshes[mode]
@@ -501,9 +524,10 @@ def reconstruct(
     backend, device : see ``neusoga backends``.
     workers : int, optional
         Processes for the per-image observation work (`build_model`).
-    mesh_method : {"auto", "skimage", "warp"}
+    mesh_method : {"auto", "vtk", "skimage", "warp"}
         Marching cubes (`neusoga_warp.mesh.mesh_from_field`); ``auto`` uses
-        Warp's on a CUDA backend, scikit-image's otherwise.
+        Warp's on a CUDA backend, else VTK's flying edges when installed,
+        else scikit-image's.
     """
     from .backends import get_backend
     from .mesh import mesh_from_field

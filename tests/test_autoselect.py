@@ -43,11 +43,11 @@ def test_select_grid_follows_the_raster():
     assert [select_grid(Params(raster=r)) for r in (16, 32, 64, 96, 128, 256, 512)] == [
         64,
         64,
+        64,
+        96,
         128,
-        192,
-        256,
-        256,
-        256,
+        128,
+        128,
     ]
 
 
@@ -125,7 +125,7 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     model = build_model(cloud, params, backend="numpy", workers=1)
     auto = model.metadata["consensus_auto"]
     assert model.params.consensus == auto["chosen"] in CANDIDATES
-    assert auto["candidates"] == list(CANDIDATES) and auto["grid"] == [128, 128, 128]
+    assert auto["candidates"] == list(CANDIDATES) and auto["grid"] == [64, 64, 64]
     best = max(auto[m]["fscore"] for m in CANDIDATES)
     assert auto[auto["chosen"]]["fscore"] == best > 0.95
     # 1% of the cloud's diagonal (4 sqrt(3)), or 2.5 spacings of these 6000 points
@@ -161,7 +161,7 @@ def test_unresolved_auto_refuses_to_evaluate_then_resolves(cloud):
     assert be.evaluate_grid(model, GridSpec.cube(8), consensus="vote").shape == (8, 8, 8)
     grid, field, mesh = resolve_consensus(model, cloud, be)
     assert model.params.consensus in CANDIDATES
-    assert grid.shape == (96, 96, 96) and field.shape == grid.shape and mesh.is_watertight
+    assert grid.shape == (64, 64, 64) and field.shape == grid.shape and mesh.is_watertight
     resolved = build_model(cloud, params, backend=be, workers=1)
     assert resolved.params.consensus == model.params.consensus
     assert resolved.metadata["consensus_auto"] == model.metadata["consensus_auto"]
@@ -176,3 +176,44 @@ def test_unresolved_auto_round_trips_through_json():
     assert model.params.consensus == "auto"
     with pytest.raises(NeusogaError, match="resolve_consensus"):
         get_backend("numpy").evaluate_grid(model, GridSpec.cube(8))
+
+
+def test_scoring_a_stride_widens_the_tolerance_with_it():
+    # the candidates are scored against a stride of the points, and the tolerance's
+    # spacing term is that stride's: a sparse stride does not fault the right surface
+    grid = GridSpec.cube(48)
+    pts = sphere_points(4000, 0.5, seed=5)
+    _, full, _, _ = choose_consensus(UNIT, pts, lambda m: ball_field(grid, 0.5), grid)
+    _, strided, _, _ = choose_consensus(
+        UNIT, pts, lambda m: ball_field(grid, 0.5), grid, max_points=500, samples=2000
+    )
+    assert full["tol"] == score_tolerance(UNIT, pts)
+    assert strided["tol"] == score_tolerance(UNIT, pts[::8]) > full["tol"]
+    # the right surface fits either way: F within 3% of 1 (48^3, 2000 samples)
+    assert min(full["vote"]["fscore"], strided["vote"]["fscore"]) > 0.97
+
+
+@pytest.mark.parametrize(
+    ("fs", "chosen"),
+    [
+        ((0.950, 0.9515, 0.9), "vote"),  # a lead under TIE_F is noise: the earlier wins
+        ((0.950, 0.9525, 0.9), "intersection"),  # over it: the better wins
+        ((0.90, 0.9515, 0.953), "intersection"),  # the earliest within TIE_F of the best
+    ],
+)
+def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
+    from neusoga_warp import autoselect
+
+    assert autoselect.TIE_F == 0.002
+    it = iter(fs)
+    monkeypatch.setattr(
+        autoselect,
+        "fit_to_points",
+        lambda *a, **k: {"precision": 1, "recall": 1, "fscore": next(it)},
+    )
+    grid = GridSpec.cube(24)
+    mode, scores, _, _ = choose_consensus(
+        UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, 0.5), grid
+    )
+    assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
+    assert mode == chosen

@@ -68,12 +68,14 @@ def test_model_field_is_parts_consensus(reconstruction):
 def test_auto_picks_the_truer_mode(reconstruction):
     """The choice against the points (no truth involved) lands within 0.01 IoU of the
     best candidate by the analytic truth."""
-    from neusoga_warp.autoselect import CANDIDATES, choose_consensus
+    from neusoga_warp.autoselect import CANDIDATES, TIE_F, choose_consensus
 
     name, model, grid, parts, truth, pts = reconstruction
     mode, scores, fields, _ = choose_consensus(
         model, pts, lambda m: ref.consensus_from_parts(parts, m, model.params.eps), grid
     )
     iou = {m: mask_iou(fields[m] > 0.5, truth) for m in CANDIDATES}
-    assert scores[mode]["fscore"] == max(scores[m]["fscore"] for m in CANDIDATES)
+    # the earliest candidate within TIE_F of the best F (a near tie is sampling noise)
+    top = max(scores[m]["fscore"] for m in CANDIDATES)
+    assert mode == next(m for m in CANDIDATES if scores[m]["fscore"] >= top - TIE_F)
     assert iou[mode] >= max(iou.values()) - 0.01, f"{name}: chose {mode}, {iou}, {scores}"
