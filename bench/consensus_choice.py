@@ -56,7 +56,11 @@ def main() -> None:
     ap.add_argument("--conditions", nargs="+", default=["clean"])
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/consensus_choice.json")
+    ap.add_argument("--summarize", type=Path, help="only print the table of a saved JSON")
     a = ap.parse_args()
+    if a.summarize:
+        print(summary(json.loads(a.summarize.read_text())["rows"]))
+        return
     names = a.shapes or all_shape_names(a.data)
     truths = load_truths(names, a.data)
     be = get_backend(a.backend)
@@ -114,19 +118,32 @@ def main() -> None:
     print(summary(rows))
 
 
+def _pick(scores: dict, tie: float) -> str:
+    """The earliest candidate within ``tie`` of the best F (autoselect's rule)."""
+    from neusoga_warp.autoselect import CANDIDATES
+
+    top = max(scores[m] for m in CANDIDATES)
+    return next(m for m in CANDIDATES if scores[m] >= top - tie)
+
+
 def summary(rows) -> str:
-    lines = ["| variant | same choice | F given up where different (mean / max) | CPU s (median) |"]
-    lines.append("| --- | --- | --- | --- |")
-    keys = ["full"] + [f"{G}/{s}" for G, s in VARIANTS]
-    for k in keys:
-        same = [r for r in rows if r[k] == r["full"]]
-        loss = [r["F"][r["full"]] - r["F"][r[k]] for r in rows if r[k] != r["full"]]
+    """Agreement with ``full`` (as it chose: no tie margin) of every variant, with no tie
+    margin and with `TIE_F` applied to the variant's own scores."""
+    from neusoga_warp.autoselect import TIE_F
+
+    lines = ["| variant | tie margin | same choice | F given up where different | CPU s (median) |"]
+    lines.append("| --- | --- | --- | --- | --- |")
+    for G, s in VARIANTS:
+        k = f"{G}/{s}"
         cpu = np.median([r[f"{k}_cpu_s"] for r in rows])
-        lines.append(
-            f"| {k} | {len(same)}/{len(rows)} | "
-            + (f"{np.mean(loss):+.4f} / {max(loss, key=abs):+.4f}" if loss else "-")
-            + f" | {cpu:.3f} |"
-        )
+        for tie in (0.0, TIE_F):
+            ch = [_pick(r[f"{k}_scores"], tie) for r in rows]
+            diff = [(r, c) for r, c in zip(rows, ch, strict=True) if c != r["full"]]
+            loss = ", ".join(f"{r['shape']} {r['F'][r['full']] - r['F'][c]:+.4f}" for r, c in diff)
+            same = f"{len(rows) - len(diff)}/{len(rows)}"
+            lines.append(f"| {k} | {tie:g} | {same} | {loss or '-'} | {cpu:.3f} |")
+    full_cpu = np.median([r["full_cpu_s"] for r in rows])
+    lines.append(f"| full (256/100000) | 0 | {len(rows)}/{len(rows)} | - | {full_cpu:.3f} |")
     return "\n".join(lines)
 
 
