@@ -2,212 +2,27 @@
 
 model = build_model(points, Params())           # observation (SPEC 6), consensus chosen
 result = reconstruct(points, Params(), grid=256)  # + field + marching cubes
+
+Observation itself is `neusoga_warp.observe.observe_cloud`; this module
+chooses ``consensus="auto"`` against the points, evaluates and meshes.
 """
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from . import __version__
 from .errors import NeusogaError
 from .grid import GridSpec
-from .io import validate_points
-from .memstat import peak_rss_mib
-from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
-from .observe import mask_to_rings, normalize, pca_frame, rasterize, slab_layout, solidify
-from .observe.outliers import outlier_mask
-from .observe.raster import pixel_index, raster_counts
-from .observe.solidify import mend_between
-from .progress import NullProgress, Progress
+from .model import Model, Params
+from .observe import observe_cloud
+from .progress import Progress
+from .timings import Timings, stage
 
-
-@dataclass
-class Timings:
-    """Seconds per stage, in the order they ran, and peak resident memory.
-
-    ``stages`` holds wall-clock seconds and sums to the run time.  Stages run
-    by a worker pool are also in ``worker`` (seconds summed over the tasks,
-    i.e. CPU-side work; their wall time is the pool stage in ``stages``).
-    ``peak_rss_mib``: the process's resident-memory high-water mark (MiB)
-    when each stage ended, so the stage that raised it is visible.
-    """
-
-    stages: dict[str, float] = field(default_factory=dict)
-    worker: dict[str, float] = field(default_factory=dict)
-    peak_rss_mib: dict[str, float] = field(default_factory=dict)
-    workers: int = 1  # processes of the observation pool
-
-    def add(self, name: str, seconds: float) -> None:
-        self.stages[name] = self.stages.get(name, 0.0) + seconds
-        peak = peak_rss_mib()
-        if peak is not None:
-            self.peak_rss_mib[name] = peak
-
-    def add_worker(self, name: str, seconds: float) -> None:
-        self.worker[name] = self.worker.get(name, 0.0) + seconds
-
-    def table(self) -> str:
-        total = sum(self.stages.values())
-        lines = [f"{'stage':<36}{'seconds':>10}{'share':>8}{'peak MiB':>10}"]
-        for k, v in self.stages.items():
-            pk = self.peak_rss_mib.get(k)
-            lines.append(
-                f"{k:<36}{v:>10.3f}{100 * v / max(total, 1e-12):>7.1f}%"
-                f"{'' if pk is None else f'{pk:>10.0f}'}"
-            )
-        lines.append(f"{'total':<36}{total:>10.3f}")
-        if self.worker:
-            lines.append(
-                f"work inside the pool ({self.workers} processes; seconds summed over tasks):"
-            )
-            for k, v in self.worker.items():
-                lines.append(f"  {k:<34}{v:>10.3f}")
-        return "\n".join(lines)
-
-
-class _timer:
-    def __init__(self, timings: Timings | None, name: str):
-        self.t, self.name = timings, name
-
-    def __enter__(self):
-        self.t0 = time.perf_counter()
-
-    def __exit__(self, *exc):
-        if self.t is not None:
-            self.t.add(self.name, time.perf_counter() - self.t0)
-        return False
-
-
-def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
-    """(i0, i1, j0, j1): the occupied bounding box plus a margin the closing cannot cross.
-
-    Solidifying the crop gives the same result as the full raster, much
-    cheaper.  None for an empty mask.
-    """
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if len(rows) == 0:
-        return None
-    cap = max(params.radius_cap, getattr(params, "open_radius_cap", 0))
-    m = (params.radius if params.radius is not None else cap) + 2
-    R = params.raster
-    return (
-        max(rows[0] - m, 0),
-        min(rows[-1] + m + 1, R),
-        max(cols[0] - m, 0),
-        min(cols[-1] + m + 1, R),
-    )
-
-
-def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, float]:
-    """Raster mask -> (sheet, closing radius, solidify seconds, trace seconds) (SPEC 6.4, 6.5).
-
-    A pure function of its arguments: the pool runs it in worker processes.
-    """
-    box = crop_box(mask, params)
-    if box is None:
-        return Sheet([]), 0, 0.0, 0.0
-    return _observe_crop(mask[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params)
-
-
-def _observe_crop(
-    crop: np.ndarray, offset: tuple[int, int], params: Params, keep_mask: bool = False
-):
-    t0 = time.perf_counter()
-    sol = solidify(
-        crop,
-        radius=params.radius,
-        radius_cap=params.radius_cap,
-        open_radius_cap=params.open_radius_cap,
-        chord_factor=params.chord_factor,
-        sheet_px=params.sheet_px,
-    )
-    t1 = time.perf_counter()
-    rings = mask_to_rings(
-        sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=offset
-    )
-    out = Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
-    # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
-    return (*out, (np.packbits(sol.mask), sol.mask.shape, offset)) if keep_mask else out
-
-
-def _observe_task(task):
-    crop, offset, params, *keep = task
-    if crop is None:
-        return (Sheet([]), 0, 0.0, 0.0, *([None] if keep and keep[0] else []))
-    return _observe_crop(crop, offset, params, *keep)
-
-
-def observe_plane(
-    uv: np.ndarray, params: Params, timings: Timings | None = None, stage: str = ""
-) -> tuple[Sheet, int]:
-    """Points in one plane -> oriented rings (SPEC 6.2, 6.4, 6.5). Returns (sheet, radius)."""
-    with _timer(timings, f"{stage}rasterize"):
-        mask = rasterize(uv, params.raster, min_count=params.min_points_px)
-    sheet, r, ts, tt = observe_mask(mask, params)
-    if timings is not None:
-        timings.add(f"{stage}solidify", ts)
-        timings.add(f"{stage}trace+simplify", tt)
-    return sheet, r
-
-
-def default_workers() -> int:
-    """Worker processes for the per-image observation work.
-
-    ``NEUSOGA_WORKERS`` if set, else the usable cores.  The result does not
-    depend on the number of workers.  (An earlier version subtracted the load
-    average; that made the choice depend on this process's own recent work
-    and was dropped: oversubscribed machines can set ``NEUSOGA_WORKERS=1``.)
-    """
-    env = os.environ.get("NEUSOGA_WORKERS")
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise NeusogaError(f"NEUSOGA_WORKERS must be an integer, got {env!r}") from None
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-def _pool(workers: int):
-    """A process pool (fork where the platform has it: the workers start in ms), or None."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    methods = mp.get_all_start_methods()
-    if "fork" not in methods:
-        return None  # spawn would re-import everything per worker: not worth it for ~1 s of work
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
-
-
-def _run_tasks(tasks: list, workers: int, progress: Progress):
-    """``_observe_task`` over tasks, in order; a process pool when workers > 1."""
-    pool = _pool(workers) if workers > 1 and len(tasks) > 1 else None
-    if pool is None:
-        for t in tasks:
-            yield _observe_task(t)
-            progress.update()
-        return
-    import warnings
-
-    with pool, warnings.catch_warnings():
-        # Python >= 3.12 warns when forking a process that has threads (a Warp
-        # or PoCL thread pool may exist here); the workers only run NumPy/SciPy
-        # on their own data and never touch those libraries.
-        warnings.filterwarnings(
-            "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
-        )
-        # chunks of a few tasks: fewer round trips, still balanced over the workers
-        chunk = max(1, len(tasks) // (8 * workers))
-        for res in pool.map(_observe_task, tasks, chunksize=chunk):
-            yield res
-            progress.update()
+__all__ = ["Reconstruction", "Timings", "build_model", "reconstruct", "resolve_consensus"]
 
 
 def build_model(
@@ -227,11 +42,9 @@ def build_model(
     ``backend``), so the model that comes back has a concrete mode and
     evaluates without the points; ``resolve=False`` leaves it at "auto".
 
-    Rasterization is vectorized in this process (the cloud is sorted along
-    each axis once; every slab is a contiguous range of pixel indices,
-    counted with one ``bincount``); the per-image work (solidify, trace,
-    simplify) depends only on the small cropped mask and runs in a process
-    pool.  The result is the same, bit for bit, for any number of workers.
+    Observation is `neusoga_warp.observe.observe_cloud`: the per-image work
+    runs in a process pool and the result is the same, bit for bit, for any
+    number of workers.
 
     Parameters
     ----------
@@ -240,9 +53,8 @@ def build_model(
     params : Params
         SPEC parameters (defaults when None).
     workers : int, optional
-        Worker processes for the per-image work (default `default_workers`;
-        1 runs everything in this process).
-
+        Worker processes for the per-image work (default
+        `neusoga_warp.observe.default_workers`; 1 runs everything in this process).
     backend : str or Backend
         Evaluates the candidates of ``consensus="auto"`` (see ``neusoga backends``).
     resolve : bool
@@ -252,163 +64,10 @@ def build_model(
     -------
     Model
     """
-    model, kept = _observe_cloud(points, params, progress, timings, workers)
+    model, kept = observe_cloud(points, params, progress=progress, timings=timings, workers=workers)
     if resolve and model.params.consensus == "auto":
         resolve_consensus(model, kept, backend, timings=timings)
     return model
-
-
-def _observe_cloud(points, params, progress, timings, workers):
-    """`build_model` without the consensus choice: (model, the points the outlier filter kept)."""
-    params = (params or Params()).validate()
-    points = validate_points(points)
-    n_input = len(points)
-    with _timer(timings, "outliers"):
-        drop = outlier_mask(points, k=params.outlier_k, ratio=params.outlier_ratio)
-    if drop.any():
-        points = validate_points(points[~drop], "point cloud without its outliers")
-    workers = default_workers() if workers is None else max(1, int(workers))
-    with _timer(timings, "normalize"):
-        if params.frame == "pca":
-            # principal axes first, then SPEC 6.1 in that frame (Model: q = (R p - c) / s)
-            rotation = pca_frame(points)
-            q, c, s = normalize(points @ rotation.T)
-        else:
-            rotation = np.eye(3)
-            q, c, s = normalize(points)
-    R = params.raster
-    progress = progress or NullProgress()
-    tasks, stage_of, counts = [], [], [[], [], []]
-    layouts = []
-    # views (SPEC 6.3): every point in each plane
-    # the view along axis a and the slices along axis a share one plane: the
-    # flat pixel index of every point in it is computed once
-    plane_pix = []
-    for a in range(3):
-        with _timer(timings, f"view {VIEW_NAMES[a]}: rasterize"):
-            u, v = PLANE_AXES[a]
-            pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
-            plane_pix.append(pix)
-            mask = raster_counts(pix, R) >= params.min_points_px
-            tasks.append(_crop_task(mask, params))
-            stage_of.append(f"view {VIEW_NAMES[a]}")
-    # slices: one sort per axis, slabs are contiguous ranges of it
-    keep = params.mend_px > 0  # solid areas come back for mend_stack
-    for a in range(3):
-        with _timer(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
-            lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
-            layouts.append(lay)
-            pix = plane_pix[a][lay.order]
-            plane_pix[a] = None
-            for i0, i1 in lay.bounds:
-                counts[a].append(int(i1 - i0))
-                if i1 == i0:
-                    tasks.append((None, (0, 0), params, keep))
-                else:
-                    mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append((*_crop_task(mask, params), keep))
-                stage_of.append(f"slices {AXIS_NAMES[a]}")
-            del pix
-    progress.total = len(tasks)
-    t0 = time.perf_counter()
-    results = list(_run_tasks(tasks, workers, progress))
-    wall = time.perf_counter() - t0
-    progress.close()
-    if timings is not None:
-        for (_, _, ts, tt, *_), st in zip(results, stage_of, strict=True):
-            timings.add_worker(f"{st}: solidify", ts)
-            timings.add_worker(f"{st}: trace+simplify", tt)
-        timings.workers = workers
-        timings.add("solidify+trace (pool)", wall)
-    views = [r[0] for r in results[:3]]
-    view_r = [r[1] for r in results[:3]]
-    stacks, radii, n_mended = [], [], []
-    k = 3
-    for lay in layouts:
-        K = len(lay.positions)
-        part = results[k : k + K]
-        k += K
-        sheets = [r[0] for r in part]
-        if keep:
-            with _timer(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
-                mended = mend_stack([r[4] for r in part], params)
-            for i, sh in mended.items():
-                sheets[i] = sh
-            n_mended.append(len(mended))
-        stacks.append(
-            Stack(
-                axis=lay.axis,
-                positions=lay.positions,
-                spacing=lay.spacing,
-                sheets=sheets,
-            )
-        )
-        radii.append([r[1] for r in part])
-    meta = {
-        "generator": f"neusoga-warp {__version__}",
-        "n_points": n_input,
-        "outliers_dropped": int(drop.sum()),
-        "bounds_min": points.min(axis=0).tolist(),
-        "bounds_max": points.max(axis=0).tolist(),
-        "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
-        "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
-    }
-    if keep:
-        meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
-    model = Model(
-        center=c,
-        scale=s,
-        params=params,
-        views=views,
-        stacks=stacks,
-        metadata=meta,
-        rotation=rotation,
-    )
-    return model, points
-
-
-def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
-    """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
-
-    ``solids``: per slice ``(np.packbits(crop), crop.shape, (i0, j0))`` of its
-    solid area, or None for an empty slice.  Each slice is compared with its
-    two neighbours as observed (a mended slice does not mend the next).
-    """
-    R = params.raster
-
-    def full(k):
-        if k < 0 or k >= len(solids) or solids[k] is None:
-            return None
-        bits, (h, w), (i0, j0) = solids[k]
-        m = np.zeros((R, R), bool)
-        m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
-        return m
-
-    out = {}
-    prev, cur = None, full(0)
-    for i in range(len(solids)):
-        nxt = full(i + 1)
-        if prev is not None and nxt is not None:
-            here = cur if cur is not None else np.zeros((R, R), bool)
-            new = mend_between(prev, here, nxt, params.mend_px)
-            if new is not None:
-                box = crop_box(new, params)
-                rings = mask_to_rings(
-                    new[box[0] : box[1], box[2] : box[3]],
-                    simplify_px=params.simplify_px,
-                    raster=R,
-                    offset=(box[0], box[2]),
-                )
-                out[i] = Sheet(rings)
-        prev, cur = cur, nxt
-    return out
-
-
-def _crop_task(mask: np.ndarray, params: Params):
-    box = crop_box(mask, params)
-    if box is None:
-        return (None, (0, 0), params)
-    return (np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]]), (box[0], box[2]), params)
 
 
 def resolve_consensus(
@@ -514,8 +173,12 @@ def reconstruct(
     be = get_backend(backend, device)
     if log and getattr(be, "auto_reason", None):
         log(be.auto_reason)
-    model, kept = _observe_cloud(
-        points, params, Progress(1, "observe", enabled=show_progress), timings, workers
+    model, kept = observe_cloud(
+        points,
+        params,
+        progress=Progress(1, "observe", enabled=show_progress),
+        timings=timings,
+        workers=workers,
     )
     model.metadata["backend"] = be.label
     volume = mesh = None
@@ -541,7 +204,7 @@ def reconstruct(
             volume = be.evaluate_grid(model, gspec, max_memory=max_memory, progress=prog)
         timings.add(f"field ({be.label})", time.perf_counter() - t0)
     if mesh is None:
-        with _timer(timings, "marching cubes"):
+        with stage(timings, "marching cubes"):
             mesh = mesh_from_field(
                 volume,
                 gspec,

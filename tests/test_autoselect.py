@@ -141,7 +141,7 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     g = GridSpec.cube(24)
     np.testing.assert_array_equal(be.evaluate_grid(loaded, g), be.evaluate_grid(model, g))
     # `neusoga inspect` says what was chosen and why
-    from neusoga_warp.summary import format_summary, summarize
+    from neusoga_warp.tools.summary import format_summary, summarize
 
     text = format_summary(summarize(loaded))
     assert f"consensus auto chose {auto['chosen']}" in text

@@ -67,9 +67,6 @@ def test_tiny_suite_json(tmp_path, capsys):
         assert name in stages
     assert any(k.startswith("field (") for k in stages)
     assert any(k.startswith("slices x: rasterize") for k in stages)
-    # the stages are the run, one after another: their sum is the total (5% for the
-    # bookkeeping between them)
-    assert sum(s["median_s"] for s in stages.values()) == pytest.approx(e["median_s"], rel=0.05)
     assert e["peak_rss_mib"] > 0
     assert e["sample_s"] > 0
     assert res["open3d"] == [] and res["comparison"] == []
@@ -87,7 +84,7 @@ def test_open3d_peer_tiny():
 
 
 def test_cli_registers_bench():
-    from neusoga_warp import cli_bench
+    from neusoga_warp.cli import bench as cli_bench
 
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="command")

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from neusoga_warp import load_model
-from neusoga_warp.cad import (
+from neusoga_warp.errors import NeusogaError
+from neusoga_warp.model import AXIS_NAMES
+from neusoga_warp.tools.cad import (
     closed_bspline,
     export_bspline_json,
     export_dxf,
@@ -20,8 +22,6 @@ from neusoga_warp.cad import (
     iter_sheets,
     world_rings,
 )
-from neusoga_warp.errors import NeusogaError
-from neusoga_warp.model import AXIS_NAMES
 
 FIXTURE = Path(__file__).parent / "fixtures" / "model_synthetic.json"
 SVG_NS = "{http://www.w3.org/2000/svg}"
@@ -179,10 +179,10 @@ def test_missing_optional_dependency_hint(model, tmp_path, monkeypatch):
 
 
 def test_cli_export(tmp_path, capsys):
-    from neusoga_warp import cli_model
+    from neusoga_warp.cli import tools as cli_tools
 
     ap = argparse.ArgumentParser()
-    cli_model.register(ap.add_subparsers(dest="cmd", required=True))
+    cli_tools.register(ap.add_subparsers(dest="cmd", required=True))
     args = ap.parse_args(
         [
             "export",

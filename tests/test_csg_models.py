@@ -12,9 +12,9 @@ import pytest
 from neusoga_warp import load_model, save_model
 from neusoga_warp import reference as ref
 from neusoga_warp.backends import get_backend
-from neusoga_warp.csg import csg, csg_grid
 from neusoga_warp.errors import NeusogaError
-from neusoga_warp.summary import model_bounds
+from neusoga_warp.tools.csg import csg, csg_grid
+from neusoga_warp.tools.summary import model_bounds
 
 FIXTURE = Path(__file__).parent / "fixtures" / "model_synthetic.json"
 G = 36  # small grid: the reference backend on 2 cores
@@ -82,7 +82,7 @@ def test_meshes_are_consistent(models, results):
     be = get_backend("numpy")
     single = {}
     for name, m in (("a", a), ("b", b)):
-        from neusoga_warp.csg import model_grid
+        from neusoga_warp.tools.csg import model_grid
 
         f = be.evaluate_grid(m, model_grid(m, g))
         single[name] = mesh_from_field(f, g, np.zeros(3), 1.0).volume
@@ -118,12 +118,12 @@ def test_eps_override_and_errors(models):
 
 
 def test_cli_csg(models, results, tmp_path, capsys):
-    from neusoga_warp import cli_model
+    from neusoga_warp.cli import tools as cli_tools
 
     a, b = models
     pa, pb = save_model(a, tmp_path / "a.json"), save_model(b, tmp_path / "b.json")
     ap = argparse.ArgumentParser()
-    cli_model.register(ap.add_subparsers(dest="cmd", required=True))
+    cli_tools.register(ap.add_subparsers(dest="cmd", required=True))
     args = ap.parse_args(
         [
             "csg",

@@ -10,7 +10,10 @@ import pytest
 
 from neusoga_warp import load_model, save_model
 from neusoga_warp.backends import get_backend
-from neusoga_warp.edit import (
+from neusoga_warp.errors import NeusogaError
+from neusoga_warp.reference.psps import PLANE_AXES
+from neusoga_warp.rings import area_centroid, signed_area
+from neusoga_warp.tools.edit import (
     add_ring,
     edit_file,
     get_sheet,
@@ -20,9 +23,6 @@ from neusoga_warp.edit import (
     slice_support,
     transform,
 )
-from neusoga_warp.errors import NeusogaError
-from neusoga_warp.reference.psps import PLANE_AXES
-from neusoga_warp.summary import ring_area
 
 FIXTURE = Path(__file__).parent / "fixtures" / "model_synthetic.json"
 MODES = ("hull", "intersection", "vote")
@@ -83,21 +83,23 @@ def test_matrix_world_about_origin(model):
 
 
 def test_scale_about_centroid_keeps_centroid_and_area(model):
-    from neusoga_warp.edit import _centroid
-
     sheet = model.stacks[2].sheets[5]  # ring + hole
     m2 = transform(model, "slice", "z", 5, scale=1.5)
     new = m2.stacks[2].sheets[5]
-    np.testing.assert_allclose(_centroid(new.rings), _centroid(sheet.rings), rtol=0, atol=1e-12)
     np.testing.assert_allclose(
-        [ring_area(r) for r in new.rings], [2.25 * ring_area(r) for r in sheet.rings], rtol=1e-12
+        area_centroid(new.rings), area_centroid(sheet.rings), rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        [signed_area(r) for r in new.rings],
+        [2.25 * signed_area(r) for r in sheet.rings],
+        rtol=1e-12,
     )
     # one ring only, about its own centroid
     m3 = transform(model, "slice", "z", 5, scale=0.5, ring=1)
     np.testing.assert_array_equal(m3.stacks[2].sheets[5].rings[0], sheet.rings[0])
     np.testing.assert_allclose(
-        _centroid([m3.stacks[2].sheets[5].rings[1]]),
-        _centroid([sheet.rings[1]]),
+        area_centroid([m3.stacks[2].sheets[5].rings[1]]),
+        area_centroid([sheet.rings[1]]),
         rtol=0,
         atol=1e-12,
     )
@@ -106,7 +108,7 @@ def test_scale_about_centroid_keeps_centroid_and_area(model):
 def test_mirror_keeps_orientation(model):
     m2 = transform(model, "view", "top", matrix=[[-1, 0], [0, 1]])
     for r0, r1 in zip(model.views[2].rings, m2.views[2].rings, strict=True):
-        np.testing.assert_allclose(ring_area(r1), ring_area(r0), rtol=1e-12)
+        np.testing.assert_allclose(signed_area(r1), signed_area(r0), rtol=1e-12)
     # the mirrored field is the mirror image: F'(u, v) = F(-u', v) in world u
     be = get_backend("numpy")
     rng = np.random.default_rng(1234)

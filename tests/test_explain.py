@@ -12,7 +12,7 @@ import pytest
 from neusoga_warp import load_model
 from neusoga_warp import reference as ref
 from neusoga_warp.backends import get_backend
-from neusoga_warp.explain import explain_point, explain_points, format_explanation, recombine
+from neusoga_warp.tools.explain import explain_point, explain_points, format_explanation, recombine
 
 FIXTURE = Path(__file__).parent / "fixtures" / "model_synthetic.json"
 MODES = ("hull", "intersection", "vote")
@@ -123,10 +123,10 @@ def test_caps_at_stack_end(model):
 
 
 def _run(argv):
-    from neusoga_warp import cli_model
+    from neusoga_warp.cli import tools as cli_tools
 
     ap = argparse.ArgumentParser()
-    cli_model.register(ap.add_subparsers(dest="cmd", required=True))
+    cli_tools.register(ap.add_subparsers(dest="cmd", required=True))
     args = ap.parse_args(argv)
     return args.func(args)
 

@@ -26,7 +26,6 @@ from synthetic import box, boxes
 from neusoga_warp import reference as ref
 from neusoga_warp.backends import get_backend
 from neusoga_warp.cli import build_parser
-from neusoga_warp.csg import csg, model_field
 from neusoga_warp.errors import NeusogaError
 from neusoga_warp.grid import GridSpec
 from neusoga_warp.mesh import mesh_from_field
@@ -34,7 +33,8 @@ from neusoga_warp.metrics import mask_iou
 from neusoga_warp.model import Model, Params, load_model, save_model
 from neusoga_warp.observe import normalize, pca_frame
 from neusoga_warp.pipeline import build_model, reconstruct
-from neusoga_warp.summary import summarize
+from neusoga_warp.tools.csg import csg, model_field
+from neusoga_warp.tools.summary import summarize
 
 FIXTURES = Path(__file__).parent / "fixtures"
 PARAMS = Params(raster=128, slices=32)

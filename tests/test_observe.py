@@ -11,8 +11,8 @@ from neusoga_warp.observe import (
     slab_layout,
     solidify,
 )
-from neusoga_warp.observe.contours import signed_area
 from neusoga_warp.observe.raster import pixel_centers
+from neusoga_warp.rings import signed_area
 
 R = 256  # the default raster: SPEC 6.5 states the IoU bound for it
 

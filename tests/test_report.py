@@ -16,7 +16,7 @@ def sphere_points(n=3000):
 
 def test_report_png(tmp_path):
     pytest.importorskip("matplotlib")
-    from neusoga_warp.report import make_report
+    from neusoga_warp.tools.report import make_report
 
     out = tmp_path / "r.png"
     info = make_report(sphere_points(), out, grid=32, backend="numpy")
@@ -35,7 +35,7 @@ def test_pick_slices_spread():
         spacing=0.1,
         sheets=[Sheet([]) if i in (0, 9) else Sheet([sq]) for i in range(10)],
     )
-    from neusoga_warp.report import pick_slices
+    from neusoga_warp.tools.report import pick_slices
 
     idx = pick_slices(st, 3)
     assert len(idx) == 3 and all(1 <= i <= 8 for i in idx)
@@ -51,7 +51,7 @@ def test_cli_report(tmp_path, capsys):
 
 
 def test_missing_matplotlib_hint(monkeypatch, tmp_path, capsys):
-    from neusoga_warp import report
+    from neusoga_warp.tools import report
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import raises ImportError
     with pytest.raises(NeusogaError, match=r"pip install \"neusoga-warp\[plot\]\""):

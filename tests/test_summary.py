@@ -12,7 +12,8 @@ import pytest
 from neusoga_warp import load_model, save_model
 from neusoga_warp.backends import get_backend
 from neusoga_warp.grid import GridSpec
-from neusoga_warp.summary import format_summary, model_bounds, ring_area, summarize
+from neusoga_warp.rings import signed_area
+from neusoga_warp.tools.summary import format_summary, model_bounds, summarize
 
 FIXTURE = Path(__file__).parent / "fixtures" / "model_synthetic.json"
 
@@ -43,8 +44,8 @@ def test_counts_match_model(model):
 
 def test_ring_area_orientation():
     sq = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float)
-    np.testing.assert_allclose(ring_area(sq), 2.0, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(ring_area(sq[::-1]), -2.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(signed_area(sq), 2.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(signed_area(sq[::-1]), -2.0, rtol=0, atol=1e-15)
 
 
 def test_bbox_contains_solid_and_support_excludes_it(model):
@@ -104,10 +105,10 @@ def test_absent_metadata_is_reported(model):
 
 
 def _run(argv):
-    from neusoga_warp import cli_model
+    from neusoga_warp.cli import tools as cli_tools
 
     ap = argparse.ArgumentParser()
-    cli_model.register(ap.add_subparsers(dest="cmd", required=True))
+    cli_tools.register(ap.add_subparsers(dest="cmd", required=True))
     args = ap.parse_args(argv)
     return args.func(args)
 

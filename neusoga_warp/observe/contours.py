@@ -4,12 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rings import signed_area
 from .raster import pixel_centers
-
-
-def signed_area(ring: np.ndarray) -> float:
-    x, y = ring[:, 0], ring[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
 def mask_to_rings(

@@ -1,7 +1,7 @@
 """CSG on saved models: union, intersection, difference (SPEC 3).
 
 Both models are evaluated on one grid in *world* coordinates that covers
-both models' support boxes (`neusoga_warp.summary.model_bounds` with
+both models' support boxes (`neusoga_warp.tools.summary.model_bounds` with
 ``margin=True``: outside it a model's field is below 0.5 for sure), with
 ``G`` cells on the longest side and cubic cells.  Each model sees that grid
 in its own normalized coordinates (an axis-frame model's transform is a
@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import reference as ref
-from .errors import NeusogaError
-from .grid import GridSpec, check_output_fits
-from .io import atomic_path, atomic_write_text
-from .model import Model
+from .. import reference as ref
+from ..errors import NeusogaError
+from ..grid import GridSpec, check_output_fits
+from ..io import atomic_path, atomic_write_text
+from ..model import Model
 from .summary import model_bounds
 
 __all__ = ["CSG_OPS", "CsgResult", "combine", "csg", "csg_grid", "model_field", "model_grid"]
@@ -152,7 +152,7 @@ def csg(
         Also build the mesh with `neusoga_warp.mesh.mesh_from_field` at 0.5.
     out : float32 array of the grid's shape, optional (e.g. a memory-mapped .npy)
     """
-    from .backends import Backend, get_backend
+    from ..backends import Backend, get_backend
 
     if op not in CSG_OPS:
         raise NeusogaError(f"unknown CSG operation {op!r}; choose one of {', '.join(CSG_OPS)}")
@@ -175,7 +175,7 @@ def csg(
     del fa, fb
     result = CsgResult(op=op, eps=eps, grid=grid, volume=out)
     if mesh:
-        from .mesh import mesh_from_field
+        from ..mesh import mesh_from_field
 
         # the grid is in world coordinates: identity transform
         result.mesh = mesh_from_field(out, grid, np.zeros(3), 1.0, level=0.5)

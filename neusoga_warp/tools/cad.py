@@ -46,10 +46,10 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .errors import NeusogaError
-from .io import atomic_path, atomic_write_text
-from .model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
-from .reference.psps import PLANE_AXES
+from ..errors import NeusogaError
+from ..io import atomic_path, atomic_write_text
+from ..model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
+from ..reference.psps import PLANE_AXES
 
 __all__ = [
     "SheetRef",

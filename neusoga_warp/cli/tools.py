@@ -1,4 +1,4 @@
-"""CLI subcommands on saved models: inspect, explain, export, csg.
+"""CLI subcommands on saved models (`neusoga_warp.tools`): inspect, explain, export, csg.
 
 ``neusoga_warp.cli`` calls `register` on its subparsers and dispatches
 ``args.func(args)``; handlers return an exit code and raise `NeusogaError`
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+
+from .options import add_backend, add_consensus, add_device, check_output
 
 __all__ = ["register"]
 
@@ -45,11 +47,7 @@ def register(subparsers) -> None:
         metavar=("X", "Y", "Z"),
         help="a world point (repeat for several)",
     )
-    p.add_argument(
-        "--consensus",
-        choices=("hull", "intersection", "vote"),
-        help="override the model's consensus mode",
-    )
+    add_consensus(p, auto=False, default=None, help="override the model's consensus mode")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=cmd_explain)
 
@@ -88,19 +86,19 @@ def register(subparsers) -> None:
     p.add_argument("--grid", type=int, default=128, help="cells on the longest side (default 128)")
     p.add_argument("--eps", type=float, help="blending radius (default: model A's eps)")
     p.add_argument("--npy", help="also write the combined volume (float32 [x,y,z]) here")
-    p.add_argument("--backend", default="numpy", help="field backend (default numpy)")
-    p.add_argument("--device", default=None)
+    add_backend(p, default="numpy", help="field backend (default numpy)")
+    add_device(p)
     p.set_defaults(func=cmd_csg)
 
 
 def _load(path):
-    from .model import load_model
+    from ..model import load_model
 
     return load_model(path)
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from .summary import format_summary, summarize
+    from ..tools.summary import format_summary, summarize
 
     s = summarize(_load(args.model), model_path=args.model, mesh_path=args.mesh)
     if args.json:
@@ -111,7 +109,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_explain(args: argparse.Namespace) -> int:
-    from .explain import explain_points, format_explanation
+    from ..tools.explain import explain_points, format_explanation
 
     model = _load(args.model)
     res = explain_points(model, args.at, consensus=args.consensus)
@@ -123,7 +121,7 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from .cad import export_all
+    from ..tools.cad import export_all
 
     model = _load(args.model)
     written = export_all(
@@ -141,23 +139,16 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_csg(args: argparse.Namespace) -> int:
-    from .backends import get_backend
-    from .csg import csg, save_volume
-    from .errors import NeusogaError
+    from ..backends import get_backend
+    from ..errors import NeusogaError
+    from ..tools.csg import csg, save_volume
 
     if args.output is None and args.npy is None:
         raise NeusogaError("csg: give -o OUT.ply (mesh) and/or --npy OUT.npy (volume)")
     if args.output is not None:
-        from pathlib import Path
+        from ..mesh import MESH_FORMATS
 
-        from .mesh import MESH_FORMATS
-
-        ext = Path(args.output).suffix.lower()
-        if ext not in MESH_FORMATS:  # refuse before the (long) evaluation
-            raise NeusogaError(
-                f"cannot write mesh {args.output}: unknown format "
-                f"{ext or '(none)'}; use one of {', '.join(sorted(MESH_FORMATS))}"
-            )
+        check_output(args.output, MESH_FORMATS, "mesh")  # before the (long) evaluation
     a, b = _load(args.a), _load(args.b)
     be = get_backend(args.backend, args.device)
     res = csg(
@@ -175,7 +166,7 @@ def cmd_csg(args: argparse.Namespace) -> int:
         )
         print(f"wrote {p} (+ {side.name})")
     if res.mesh is not None:
-        from .mesh import export_mesh
+        from ..mesh import export_mesh
 
         export_mesh(res.mesh, args.output)
         print(

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import NeusogaError
-from .model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
-from .reference.psps import PLANE_AXES
+from ..errors import NeusogaError
+from ..model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
+from ..reference.psps import PLANE_AXES
+from ..rings import signed_area
 
-__all__ = ["format_summary", "model_bounds", "ring_area", "summarize"]
+__all__ = ["format_summary", "model_bounds", "summarize"]
 
 #: bytes per input point for the comparison: x, y, z as float32 (a binary PLY body)
 POINT_BYTES = 12
@@ -29,13 +30,6 @@ MESH_VERTEX_BYTES = 12
 MESH_FACE_BYTES = 13
 #: bytes per control point of the model as raw binary: (u, v) as float32
 CONTROL_POINT_BYTES = 8
-
-
-def ring_area(ring: np.ndarray) -> float:
-    """Signed area (shoelace): > 0 counter-clockwise (outer), < 0 clockwise (hole)."""
-    r = np.asarray(ring, dtype=np.float64)
-    x, y = r[:, 0], r[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
 def _sheet_box(sheet: Sheet) -> tuple[np.ndarray, np.ndarray] | None:
@@ -104,7 +98,7 @@ def model_bounds(model: Model, *, consensus: str | None = None, margin: bool = F
 
 
 def _sheet_stats(sheet: Sheet) -> dict:
-    areas = [ring_area(r) for r in sheet.rings]
+    areas = [signed_area(r) for r in sheet.rings]
     return {
         "rings": len(sheet.rings),
         "outer": sum(1 for a in areas if a > 0),

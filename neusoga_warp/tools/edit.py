@@ -42,10 +42,10 @@ import copy
 
 import numpy as np
 
-from .errors import NeusogaError
-from .model import AXIS_NAMES, VIEW_NAMES, Model, Sheet, load_model, save_model
-from .reference.psps import PLANE_AXES
-from .summary import ring_area
+from ..errors import NeusogaError
+from ..model import AXIS_NAMES, VIEW_NAMES, Model, Sheet, load_model, save_model
+from ..reference.psps import PLANE_AXES
+from ..rings import area_centroid, signed_area
 
 __all__ = [
     "add_ring",
@@ -203,21 +203,6 @@ def _check_ring_index(sheet: Sheet, k, kind, a, i) -> None:
         )
 
 
-def _centroid(rings: list[np.ndarray]) -> np.ndarray:
-    """Area centroid of oriented rings (holes subtract); vertex mean if the area is ~0."""
-    A = 0.0
-    C = np.zeros(2)
-    for r in rings:
-        x, y = r[:, 0], r[:, 1]
-        xn, yn = np.roll(x, -1), np.roll(y, -1)
-        cross = x * yn - xn * y
-        A += 0.5 * cross.sum()
-        C += np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / 6.0
-    if abs(A) < 1e-15:
-        return np.concatenate(rings).mean(axis=0)
-    return C / A
-
-
 def _affine(matrix=None, translate=None, scale=None) -> tuple[np.ndarray, np.ndarray, bool]:
     """(A (2, 2), t (2,), about_centroid) from exactly one way of giving a map."""
     given = sum(x is not None for x in (matrix, scale))
@@ -291,7 +276,7 @@ def transform(
         t_q = t / model.scale if coords == "world" else t  # a shift in normalized units
         if about:
             # x -> A (x - g) + g + t: the centroid g is the same point in both coordinates
-            g = _centroid([rings[k] for k in targets])
+            g = area_centroid([rings[k] for k in targets])
             t_n = g - A @ g + t_q
         elif coords == "world":
             c = model.center[list(PLANE_AXES[a])]
@@ -332,6 +317,6 @@ def ring_orientation_ok(model: Model) -> list[str]:
     """Sheets whose rings do not look like outer CCW rings with CW holes (a hint, not a rule)."""
     bad = []
     for kind, a, i, sheet in model.all_sheets():
-        if sheet.rings and sum(ring_area(r) for r in sheet.rings) < 0:
+        if sheet.rings and sum(signed_area(r) for r in sheet.rings) < 0:
             bad.append(_where(kind, a, i))
     return bad

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import NeusogaError
-from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES
+from ..errors import NeusogaError
+from ..model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES
+from ..rings import signed_area
 
 PLOT_HINT = 'the report needs matplotlib: pip install "neusoga-warp[plot]"'
 
@@ -37,7 +38,7 @@ def _pyplot():
 def _rings(ax, sheet, color, lw=1.0, dots=False, label=None):
     for j, r in enumerate(sheet.rings):
         c = np.vstack([r, r[:1]])
-        hole = (0.5 * np.sum(r[:, 0] * np.roll(r[:, 1], -1) - np.roll(r[:, 0], -1) * r[:, 1])) < 0
+        hole = signed_area(r) < 0
         ax.plot(
             c[:, 0],
             c[:, 1],
@@ -63,7 +64,7 @@ def _plane_axes(ax, a, title):
 
 
 def _shaded(ax, mesh, title, lo, hi, model=None):
-    from .metrics import sample_with_normals
+    from ..metrics import sample_with_normals
 
     if mesh is None or len(mesh.faces) == 0:
         ax.set_title(title + " (no surface)", fontsize=9)
@@ -122,12 +123,12 @@ def make_report(
     Returns a dict of what was drawn (mode, grid, faces, watertight).
     """
     plt = _pyplot()
-    from . import reference as ref
-    from .backends import get_backend
-    from .grid import GridSpec
-    from .mesh import mesh_from_field
-    from .model import Params
-    from .pipeline import build_model
+    from .. import reference as ref
+    from ..backends import get_backend
+    from ..grid import GridSpec
+    from ..mesh import mesh_from_field
+    from ..model import Params
+    from ..pipeline import build_model
 
     params = (params or Params()).validate()
     be = get_backend(backend)

@@ -1,6 +1,6 @@
 """``neusoga bench``: backend comparison, end-to-end profile, Open3D Poisson peer.
 
-Registered by `neusoga_warp.cli.build_parser` when this module is present.
+Registered by `neusoga_warp.cli.build_parser`.
 """
 
 from __future__ import annotations
@@ -9,13 +9,13 @@ import argparse
 
 
 def cmd_bench(args) -> int:
-    from .benchmark import main_from_args
+    from ..benchmark import main_from_args
 
     return main_from_args(args)
 
 
 def register(subparsers) -> None:
-    from .benchmark import add_arguments
+    from ..benchmark import add_arguments
 
     p = subparsers.add_parser(
         "bench",

@@ -1,6 +1,8 @@
-"""Extra ``neusoga`` subcommands (registered by cli.py when this module exists): ``report``."""
+"""``neusoga report``: the one-page figure of a reconstruction (`neusoga_warp.tools.report`)."""
 
 from __future__ import annotations
+
+from .options import add_backend, add_consensus
 
 
 def register(sub) -> None:
@@ -14,24 +16,24 @@ def register(sub) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of --sample (default: 0)")
     p.add_argument("--grid", type=int, default=96, help="grid of the drawn meshes (default: 96)")
-    p.add_argument(
-        "--consensus",
+    add_consensus(
+        p,
+        auto=True,
         default=None,
-        choices=["vote", "intersection", "hull", "auto"],
         help="consensus of the final mesh (default: auto, the best fit to the points)",
     )
     p.add_argument("--slices", type=int, default=4, help="slices drawn per axis (default: 4)")
-    p.add_argument("--backend", default="auto", choices=["auto", "numpy", "warp", "opencl"])
+    add_backend(p)
     p.set_defaults(func=cmd_report)
 
 
 def cmd_report(args) -> int:
     from pathlib import Path
 
-    from .errors import NeusogaError
-    from .io import load_points
-    from .model import Params
-    from .report import _pyplot, make_report
+    from ..errors import NeusogaError
+    from ..io import load_points
+    from ..model import Params
+    from ..tools.report import _pyplot, make_report
 
     out = Path(args.output)
     if out.suffix.lower() not in {".png", ".pdf", ".svg"}:

@@ -22,12 +22,12 @@ import math
 
 import numpy as np
 
-from . import reference as ref
-from .errors import NeusogaError
-from .model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
-from .reference.consensus import check_consensus
-from .reference.psps import PLANE_AXES
-from .summary import ring_area
+from .. import reference as ref
+from ..errors import NeusogaError
+from ..model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
+from ..reference.consensus import check_consensus
+from ..reference.psps import PLANE_AXES
+from ..rings import signed_area
 
 __all__ = ["explain_point", "explain_points", "format_explanation", "recombine"]
 
@@ -47,7 +47,7 @@ def _ring_terms(sheet: Sheet, uv: np.ndarray, delta: float, n: int) -> dict:
     for k, ring in enumerate(sheet.rings):
         c = float(ref.sheet_field([ring], uv[None, :], delta=delta, n=n)[0])
         if c != 0.0:
-            area = ring_area(ring)
+            area = signed_area(ring)
             rings.append(
                 {
                     "ring": k,

@@ -1,0 +1,351 @@
+"""SPEC 6 as one call: a point cloud -> the observed model (views and slice stacks).
+
+`observe_cloud` drops outliers, chooses the frame, normalizes, rasterizes
+every view and slab in this process (the cloud is sorted along each axis
+once; every slab is a contiguous range of pixel indices, counted with one
+``bincount``), runs the per-image work (solidify, trace, simplify: a pure
+function of the small cropped mask, `observe_image`) in a process pool,
+mends slices from their neighbours and records the metadata.  The result is
+the same, bit for bit, for any number of workers.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import __version__
+from ..errors import NeusogaError
+from ..io import validate_points
+from ..model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
+from ..progress import NullProgress, Progress
+from ..timings import Timings, stage
+from .contours import mask_to_rings
+from .normalize import normalize, pca_frame
+from .outliers import outlier_mask
+from .raster import pixel_index, raster_counts, slab_layout
+from .solidify import mend_between, solidify
+
+__all__ = [
+    "ImageResult",
+    "ImageTask",
+    "crop_box",
+    "default_workers",
+    "image_task",
+    "mend_stack",
+    "observe_cloud",
+    "observe_image",
+    "run_images",
+]
+
+
+@dataclass(frozen=True)
+class ImageTask:
+    """One view's or slab's image for the pool: plain data, pickled to a worker.
+
+    ``crop``: the occupied part of the R x R raster mask (`crop_box`), None
+    for an empty image; ``offset``: its first pixel (iu, iv) in the raster;
+    ``keep_mask``: also send the solid area back (slices, for `mend_stack`).
+    """
+
+    crop: np.ndarray | None
+    offset: tuple[int, int]
+    params: Params
+    keep_mask: bool = False
+
+
+@dataclass
+class ImageResult:
+    """What `observe_image` sends back: the sheet, the closing radius and seconds spent.
+
+    ``solid``: with ``keep_mask``, ``(np.packbits(mask), mask.shape, offset)``
+    of the solid area (None for an empty image); else None.
+    """
+
+    sheet: Sheet
+    radius: int
+    solidify_s: float
+    trace_s: float
+    solid: tuple | None = None
+
+
+def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
+    """(i0, i1, j0, j1): the occupied bounding box plus a margin the closing cannot cross.
+
+    Solidifying the crop gives the same result as the full raster, much
+    cheaper.  None for an empty mask.
+    """
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    cap = max(params.radius_cap, getattr(params, "open_radius_cap", 0))
+    m = (params.radius if params.radius is not None else cap) + 2
+    R = params.raster
+    return (
+        max(rows[0] - m, 0),
+        min(rows[-1] + m + 1, R),
+        max(cols[0] - m, 0),
+        min(cols[-1] + m + 1, R),
+    )
+
+
+def image_task(mask: np.ndarray, params: Params, keep_mask: bool = False) -> ImageTask:
+    """The task of a full R x R raster mask: its `crop_box` crop (None when empty)."""
+    box = crop_box(mask, params)
+    if box is None:
+        return ImageTask(None, (0, 0), params, keep_mask)
+    crop = np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]])
+    return ImageTask(crop, (box[0], box[2]), params, keep_mask)
+
+
+def observe_image(task: ImageTask) -> ImageResult:
+    """One image -> oriented rings (SPEC 6.4, 6.5).  Pure: the pool runs it in workers."""
+    params = task.params
+    if task.crop is None:
+        return ImageResult(Sheet([]), 0, 0.0, 0.0)
+    t0 = time.perf_counter()
+    sol = solidify(
+        task.crop,
+        radius=params.radius,
+        radius_cap=params.radius_cap,
+        open_radius_cap=params.open_radius_cap,
+        chord_factor=params.chord_factor,
+        sheet_px=params.sheet_px,
+    )
+    t1 = time.perf_counter()
+    rings = mask_to_rings(
+        sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=task.offset
+    )
+    t2 = time.perf_counter()
+    # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
+    solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if task.keep_mask else None
+    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid)
+
+
+def default_workers() -> int:
+    """Worker processes for the per-image observation work.
+
+    ``NEUSOGA_WORKERS`` if set, else the usable cores.  The result does not
+    depend on the number of workers.  (An earlier version subtracted the load
+    average; that made the choice depend on this process's own recent work
+    and was dropped: oversubscribed machines can set ``NEUSOGA_WORKERS=1``.)
+    """
+    env = os.environ.get("NEUSOGA_WORKERS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise NeusogaError(f"NEUSOGA_WORKERS must be an integer, got {env!r}") from None
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(workers: int):
+    """A process pool (fork where the platform has it: the workers start in ms), or None."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    methods = mp.get_all_start_methods()
+    if "fork" not in methods:
+        return None  # spawn would re-import everything per worker: not worth it for ~1 s of work
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+
+
+def run_images(tasks: list[ImageTask], workers: int, progress: Progress):
+    """`observe_image` over tasks, in order; a process pool when workers > 1."""
+    pool = _pool(workers) if workers > 1 and len(tasks) > 1 else None
+    if pool is None:
+        for t in tasks:
+            yield observe_image(t)
+            progress.update()
+        return
+    import warnings
+
+    with pool, warnings.catch_warnings():
+        # Python >= 3.12 warns when forking a process that has threads (a Warp
+        # or PoCL thread pool may exist here); the workers only run NumPy/SciPy
+        # on their own data and never touch those libraries.
+        warnings.filterwarnings(
+            "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
+        )
+        # chunks of a few tasks: fewer round trips, still balanced over the workers
+        chunk = max(1, len(tasks) // (8 * workers))
+        for res in pool.map(observe_image, tasks, chunksize=chunk):
+            yield res
+            progress.update()
+
+
+def observe_cloud(
+    points: np.ndarray,
+    params: Params | None = None,
+    *,
+    progress: Progress | None = None,
+    timings: Timings | None = None,
+    workers: int | None = None,
+) -> tuple[Model, np.ndarray]:
+    """Observe a point cloud (SPEC 6): (model, the points the outlier filter kept).
+
+    The model's consensus is ``params.consensus`` as given ("auto" is left
+    for `neusoga_warp.pipeline.resolve_consensus`, which needs the kept points).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        The cloud, any units; no normals needed.
+    params : Params
+        SPEC parameters (defaults when None).
+    progress : Progress, optional
+        Advanced once per image.
+    timings : Timings, optional
+        Receives the seconds of every stage.
+    workers : int, optional
+        Worker processes for the per-image work (default `default_workers`;
+        1 runs everything in this process).
+    """
+    params = (params or Params()).validate()
+    points = validate_points(points)
+    n_input = len(points)
+    with stage(timings, "outliers"):
+        drop = outlier_mask(points, k=params.outlier_k, ratio=params.outlier_ratio)
+    if drop.any():
+        points = validate_points(points[~drop], "point cloud without its outliers")
+    workers = default_workers() if workers is None else max(1, int(workers))
+    with stage(timings, "normalize"):
+        if params.frame == "pca":
+            # principal axes first, then SPEC 6.1 in that frame (Model: q = (R p - c) / s)
+            rotation = pca_frame(points)
+            q, c, s = normalize(points @ rotation.T)
+        else:
+            rotation = np.eye(3)
+            q, c, s = normalize(points)
+    R = params.raster
+    progress = progress or NullProgress()
+    tasks, stage_of, counts = [], [], [[], [], []]
+    layouts = []
+    # views (SPEC 6.3): every point in each plane
+    # the view along axis a and the slices along axis a share one plane: the
+    # flat pixel index of every point in it is computed once
+    plane_pix = []
+    for a in range(3):
+        with stage(timings, f"view {VIEW_NAMES[a]}: rasterize"):
+            u, v = PLANE_AXES[a]
+            pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
+            plane_pix.append(pix)
+            mask = raster_counts(pix, R) >= params.min_points_px
+            tasks.append(image_task(mask, params))
+            stage_of.append(f"view {VIEW_NAMES[a]}")
+    # slices: one sort per axis, slabs are contiguous ranges of it
+    keep = params.mend_px > 0  # solid areas come back for mend_stack
+    for a in range(3):
+        with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
+            lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
+            layouts.append(lay)
+            pix = plane_pix[a][lay.order]
+            plane_pix[a] = None
+            for i0, i1 in lay.bounds:
+                counts[a].append(int(i1 - i0))
+                if i1 == i0:
+                    tasks.append(ImageTask(None, (0, 0), params, keep))
+                else:
+                    mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
+                    tasks.append(image_task(mask, params, keep))
+                stage_of.append(f"slices {AXIS_NAMES[a]}")
+            del pix
+    progress.total = len(tasks)
+    t0 = time.perf_counter()
+    results = list(run_images(tasks, workers, progress))
+    wall = time.perf_counter() - t0
+    progress.close()
+    if timings is not None:
+        for r, st in zip(results, stage_of, strict=True):
+            timings.add_worker(f"{st}: solidify", r.solidify_s)
+            timings.add_worker(f"{st}: trace+simplify", r.trace_s)
+        timings.workers = workers
+        timings.add("solidify+trace (pool)", wall)
+    views = [r.sheet for r in results[:3]]
+    view_r = [r.radius for r in results[:3]]
+    stacks, radii, n_mended = [], [], []
+    k = 3
+    for lay in layouts:
+        K = len(lay.positions)
+        part = results[k : k + K]
+        k += K
+        sheets = [r.sheet for r in part]
+        if keep:
+            with stage(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
+                mended = mend_stack([r.solid for r in part], params)
+            for i, sh in mended.items():
+                sheets[i] = sh
+            n_mended.append(len(mended))
+        stacks.append(
+            Stack(
+                axis=lay.axis,
+                positions=lay.positions,
+                spacing=lay.spacing,
+                sheets=sheets,
+            )
+        )
+        radii.append([r.radius for r in part])
+    meta = {
+        "generator": f"neusoga-warp {__version__}",
+        "n_points": n_input,
+        "outliers_dropped": int(drop.sum()),
+        "bounds_min": points.min(axis=0).tolist(),
+        "bounds_max": points.max(axis=0).tolist(),
+        "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
+        "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
+    }
+    if keep:
+        meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
+    model = Model(
+        center=c,
+        scale=s,
+        params=params,
+        views=views,
+        stacks=stacks,
+        metadata=meta,
+        rotation=rotation,
+    )
+    return model, points
+
+
+def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
+    """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
+
+    ``solids``: per slice ``(np.packbits(crop), crop.shape, (i0, j0))`` of its
+    solid area, or None for an empty slice.  Each slice is compared with its
+    two neighbours as observed (a mended slice does not mend the next).
+    """
+    R = params.raster
+
+    def full(k):
+        if k < 0 or k >= len(solids) or solids[k] is None:
+            return None
+        bits, (h, w), (i0, j0) = solids[k]
+        m = np.zeros((R, R), bool)
+        m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
+        return m
+
+    out = {}
+    prev, cur = None, full(0)
+    for i in range(len(solids)):
+        nxt = full(i + 1)
+        if prev is not None and nxt is not None:
+            here = cur if cur is not None else np.zeros((R, R), bool)
+            new = mend_between(prev, here, nxt, params.mend_px)
+            if new is not None:
+                box = crop_box(new, params)
+                rings = mask_to_rings(
+                    new[box[0] : box[1], box[2] : box[3]],
+                    simplify_px=params.simplify_px,
+                    raster=R,
+                    offset=(box[0], box[2]),
+                )
+                out[i] = Sheet(rings)
+        prev, cur = cur, nxt
+    return out
