@@ -16,7 +16,7 @@ from neusoga_warp.backends import get_backend
 from neusoga_warp.grid import GridSpec
 from neusoga_warp.mesh import mesh_from_field
 from neusoga_warp.metrics import mask_iou
-from neusoga_warp.model import Params
+from neusoga_warp.model import PLANE_AXES, Params
 from neusoga_warp.pipeline import build_model
 
 #: minimum volumetric IoU against the analytic solid at 64^3
@@ -59,10 +59,26 @@ def test_iou_and_watertight(reconstruction, mode):
     assert mesh.volume == pytest.approx(voxel_vol, rel=0.03)
 
 
-def test_model_field_is_parts_consensus(reconstruction):
-    _name, model, _grid, parts, _truth, _ = reconstruction
-    F = ref.consensus_from_parts(parts, model.params.consensus, model.params.eps)
-    np.testing.assert_allclose(parts["field"], F.astype(np.float32), rtol=0, atol=1e-7)
+def test_grid_field_matches_pointwise_reference(reconstruction):
+    """The grid evaluation (planes evaluated once and broadcast, slab blocks) against
+    the reference formulas applied point by point at 300 seeded voxels."""
+    _name, model, grid, parts, _truth, _ = reconstruction
+    p = model.params
+    rng = np.random.default_rng(7)
+    idx = rng.choice(grid.size, size=300, replace=False)
+    q = grid.points()[idx]
+    views = [
+        ref.sheet_field(model.views[a].rings, q[:, list(PLANE_AXES[a])], delta=p.delta, n=p.n)
+        for a in range(3)
+    ]
+    vols = [ref.stack_field(st, q, delta=p.delta, n=p.n, tau=p.tau) for st in model.stacks]
+    F = ref.consensus(views, vols, p.consensus, p.eps)
+    # the grid parts are stored as float32: values in [0, 1] round by <= 6e-8
+    for name, want in zip(("side", "front", "top", "x", "y", "z"), [*views, *vols], strict=True):
+        np.testing.assert_allclose(parts[name].ravel()[idx], want, rtol=0, atol=1e-7, err_msg=name)
+    np.testing.assert_allclose(parts["field"].ravel()[idx], F, rtol=0, atol=1e-7)
+    # and the sample is not trivial: it holds voxels inside and outside the solid
+    assert (F > 0.5).any() and (F < 0.5).any()
 
 
 def test_auto_picks_the_truer_mode(reconstruction):
