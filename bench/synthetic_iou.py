@@ -25,7 +25,7 @@ from neusoga_warp.metrics import mask_iou
 from neusoga_warp.model import Params
 from neusoga_warp.pipeline import build_model
 
-MODES = ("hull", "intersection", "vote")
+MODES = ref.CONSENSUS_MODES
 
 
 def main(argv=None):

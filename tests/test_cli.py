@@ -214,3 +214,23 @@ def test_failed_evaluation_leaves_no_npy(tmp_path, monkeypatch):
     )
     assert rc == 2
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_every_command_is_registered():
+    """The command groups are plain imports: a broken one fails, it cannot vanish."""
+    import argparse
+
+    from neusoga_warp.cli import build_parser
+
+    [sub] = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert set(sub.choices) == {
+        "reconstruct",
+        "evaluate",
+        "backends",
+        "inspect",
+        "explain",
+        "export",
+        "csg",
+        "report",
+        "bench",
+    }
