@@ -16,197 +16,64 @@ Three parts, run in one process so their numbers are comparable:
    same cloud: ``estimate_normals`` + ``orient_normals_consistent_tangent_plane(k)``
    + ``create_from_point_cloud_poisson(depth)``, each timed.
 
-Every configuration runs ``warmup`` untimed and ``repeat`` timed times;
-reported: the median, the spread (min-max) and the peak RSS (Linux VmHWM
+Every configuration runs ``warmup`` untimed and ``repeat`` timed times
+(`neusoga_warp.measure.time_runs`); reported: the median, the spread
+(min-max) and the peak RSS (`neusoga_warp.measure.PeakMemory`: Linux VmHWM
 reset before the configuration, else a sampling thread; "delta" = peak minus
 the RSS before it started).  Output: readable tables, a JSON document with
 the machine (CPU, cores, memory, GPU, package versions), and optionally a PNG
 chart (matplotlib).
 
-TODO(bench_backends): ``bench/bench_backends.py`` (the Warp engineer's
-comparison script) keeps its own copy of the backend-id parsing and timing;
-once its author has finished, it should become a thin wrapper over
-`run_backends` / `make_backend` here.
+``bench/bench_backends.py`` (several models, a memory-mapped 1024^3 run, the
+cold compile time) is a command line over part 1: `make_backends`,
+`run_backends`, `run_memmap`, `cold_compile_seconds` here.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
-import platform
 import statistics
+import subprocess
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .memstat import reset_peak_rss, rss_mib, status_kib
+from .measure import PeakMemory, machine_info, summarize, time_runs
+
+__all__ = [
+    "DEFAULT_BACKENDS",
+    "SCHEMA_VERSION",
+    "BenchConfig",
+    "PeakMemory",
+    "bench_id",
+    "best_backend",
+    "cold_compile_seconds",
+    "machine_info",
+    "main",
+    "make_backend",
+    "make_backends",
+    "model_stats",
+    "run_backends",
+    "run_e2e",
+    "run_memmap",
+    "run_open3d",
+    "run_suite",
+    "summarize",
+    "time_runs",
+]
 
 SCHEMA_VERSION = 1
-#: bench backend ids: numpy | warp-cpu | warp-cpu-N (N threads) | warp-cuda | opencl
+#: bench backend ids: numpy | opencl | warp-cpu | warp-cpu-N (N threads) | warp-cuda,
+#: a ``-direct`` suffix on a Warp id: the per-voxel fused kernel without planes
 DEFAULT_BACKENDS = ("numpy", "warp-cpu-1", "warp-cpu", "opencl", "warp-cuda")
 SHARED_DATA_CANDIDATES = ("shared/data", "../shared/data", "../../shared/data")
 
 
-# -- memory ----------------------------------------------------------------------
-class PeakMemory:
-    """Peak resident memory of a region: ``with PeakMemory() as m: ...; m.peak_mib, m.delta_mib``.
-
-    Uses the kernel's high-water mark (VmHWM, reset on entry) where it can be
-    reset, else samples the RSS every ``interval`` seconds in a thread
-    (psutil or /proc).  Memory of child processes (the observation pool) is
-    not included; ``children_peak_mib`` is the largest child's peak so far.
-    """
-
-    def __init__(self, interval: float = 0.005):
-        self.interval = interval
-        self.base_mib = self.peak_mib = self.delta_mib = None
-        self.method = None
-        self._stop = threading.Event()
-        self._thread = None
-
-    def __enter__(self):
-        self.base_mib = rss_mib()
-        if reset_peak_rss():
-            self.method = "VmHWM"
-        elif self.base_mib is not None:
-            self.method = "sampling"
-            self._sampled = self.base_mib
-            self._thread = threading.Thread(target=self._sample, daemon=True)
-            self._thread.start()
-        return self
-
-    def _sample(self):
-        while not self._stop.wait(self.interval):
-            r = rss_mib()
-            if r is not None and r > self._sampled:
-                self._sampled = r
-
-    def __exit__(self, *exc):
-        if self.method == "VmHWM":
-            self.peak_mib = status_kib("VmHWM") / 1024.0
-        elif self.method == "sampling":
-            self._stop.set()
-            self._thread.join()
-            self.peak_mib = max(self._sampled, rss_mib() or 0.0)
-        if self.peak_mib is not None and self.base_mib is not None:
-            self.delta_mib = self.peak_mib - self.base_mib
-        try:
-            import resource
-
-            self.children_peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        except (ImportError, OSError):
-            self.children_peak_mib = None
-        return False
-
-
-# -- machine ----------------------------------------------------------------------
-def _versions() -> dict:
-    from importlib import metadata
-
-    out = {"python": platform.python_version()}
-    for dist in (
-        "neusoga-warp",
-        "numpy",
-        "scipy",
-        "scikit-image",
-        "trimesh",
-        "warp-lang",
-        "pyopencl",
-        "open3d",
-        "psutil",
-        "matplotlib",
-    ):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = None
-    return out
-
-
-def _gpus() -> list[dict]:
-    """GPUs Warp (CUDA) or OpenCL can see; never initialises anything that is absent."""
-    gpus = []
-    try:
-        from .backends.warp_backend import _ensure_warp
-
-        wp = _ensure_warp()
-        for d in wp.get_cuda_devices():
-            gpus.append(
-                {
-                    "api": "cuda",
-                    "name": d.name,
-                    "alias": d.alias,
-                    "memory_gib": round(getattr(d, "total_memory", 0) / 2**30, 1),
-                }
-            )
-    except Exception:  # no Warp, no driver: not a GPU
-        pass
-    try:
-        import pyopencl as cl
-
-        for p in cl.get_platforms():
-            for d in p.get_devices():
-                if d.type & cl.device_type.GPU:
-                    gpus.append(
-                        {
-                            "api": "opencl",
-                            "name": d.name.strip(),
-                            "memory_gib": round(d.global_mem_size / 2**30, 1),
-                        }
-                    )
-    except Exception:
-        pass
-    return gpus
-
-
-def machine_info() -> dict:
-    """CPU model, cores, memory, GPUs, load and package versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    info = {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()}
-    try:
-        info["usable_cores"] = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        info["usable_cores"] = os.cpu_count()
-    from .grid import available_memory
-
-    try:
-        info["memory_gib"] = round(
-            os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1
-        )
-    except (ValueError, OSError, AttributeError):
-        info["memory_gib"] = None
-    info["available_gib"] = round(available_memory() / 2**30, 1)
-    try:
-        info["loadavg"] = [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        info["loadavg"] = None
-    info["gpus"] = _gpus()
-    info["versions"] = _versions()
-    return info
-
-
 # -- helpers ----------------------------------------------------------------------
-def summarize(times: list[float]) -> dict:
-    """Median and spread of a list of seconds."""
-    return {
-        "times_s": [round(t, 6) for t in times],
-        "median_s": statistics.median(times),
-        "min_s": min(times),
-        "max_s": max(times),
-    }
-
-
 def find_mesh(name: str) -> Path:
     """A mesh path, or a name looked up in the shared data folder (repository layout)."""
     p = Path(name)
@@ -238,97 +105,186 @@ def sample_cloud(mesh: str, n: int, seed: int = 0) -> tuple:
     return pts, time.perf_counter() - t0
 
 
-def make_backend(bid: str):
-    """A backend for a bench id (raises BackendUnavailable / ValueError)."""
-    from .backends import get_backend
-
+# -- backends by bench id ------------------------------------------------------------
+def parse_bench_id(bid: str) -> tuple[str, str | None, int | None, str]:
+    """(backend name, device, threads, grid_path) of a bench id; ValueError when unknown."""
     if bid in ("numpy", "opencl"):
-        return get_backend(bid)
-    if bid.startswith("warp-"):
-        from .backends.warp_backend import WarpBackend
-
-        parts = bid.split("-")[1:]
-        if not parts or parts[0] not in ("cpu", "cuda"):
-            raise ValueError(f"unknown bench backend {bid!r}")
-        threads = int(parts[1]) if parts[0] == "cpu" and len(parts) > 1 else None
-        return WarpBackend(parts[0], threads=threads)
+        return bid, None, None, "separable"
+    parts = bid.split("-")
+    if parts[0] == "warp":
+        grid_path = "separable"
+        if parts[-1] == "direct":
+            grid_path, parts = "direct", parts[:-1]
+        if len(parts) == 2 and parts[1] in ("cpu", "cuda"):
+            return "warp", parts[1], None, grid_path
+        if len(parts) == 3 and parts[1] == "cpu" and parts[2].isdigit() and int(parts[2]) > 0:
+            return "warp", "cpu", int(parts[2]), grid_path
     raise ValueError(f"unknown bench backend {bid!r}; use one of {', '.join(DEFAULT_BACKENDS)}")
 
 
-def _backend_request(bid: str) -> tuple[str, str | None]:
-    """(backend, device) for `reconstruct` from a bench id."""
-    if bid == "numpy":
-        return "numpy", None
-    if bid == "opencl":
-        return "opencl", None
-    if bid.startswith("warp-cuda"):
-        return "warp", "cuda"
-    return "warp", "cpu"
+def make_backend(bid: str):
+    """A backend for a bench id (raises BackendUnavailable / ImportError / ValueError).
+
+    Plain ids go through `neusoga_warp.backends.get_backend`; a thread count
+    or ``-direct`` are the documented options of the Warp backend's constructor.
+    """
+    from .backends import get_backend
+
+    name, device, threads, grid_path = parse_bench_id(bid)
+    if threads is None and grid_path == "separable":
+        return get_backend(name, device)
+    from .backends.warp_backend import WarpBackend
+
+    return WarpBackend(device, threads=threads, grid_path=grid_path)
 
 
-# -- 1. backends -------------------------------------------------------------------
-def run_backends(
-    model,
-    backends: list[str],
-    grids: list[int],
-    *,
-    repeat: int = 3,
-    warmup: int = 1,
-    numpy_max: int = 128,
-    log=print,
-) -> tuple[list[dict], dict]:
-    """Time ``evaluate_grid`` per backend and grid size. Returns (rows, skipped)."""
-    import numpy as np
-
+def make_backends(ids, log=None) -> tuple[dict, dict]:
+    """({bench id: backend}, {bench id: why it is absent}) for the ids asked for."""
     from .errors import BackendUnavailable
-    from .grid import GridSpec
 
     bes, skipped = {}, {}
-    for bid in backends:
+    for bid in ids:
         try:
             bes[bid] = make_backend(bid)
         except (BackendUnavailable, ImportError, ValueError) as exc:
             skipped[bid] = str(exc).splitlines()[0]
+            if log is not None:
+                log(f"skipping {bid}: {skipped[bid]}")
+    return bes, skipped
+
+
+def bench_id(backend) -> str:
+    """The bench id of a backend instance (``numpy``, ``opencl``, ``warp-cpu``, ``warp-cuda``)."""
+    if backend.name in ("numpy", "opencl"):
+        return backend.name
+    return f"warp-{'cuda' if backend.device.startswith('cuda') else 'cpu'}"
+
+
+def _backend_request(bid: str) -> tuple[str, str | None]:
+    """(backend, device) for `reconstruct` from a bench id."""
+    name, device, _, _ = parse_bench_id(bid)
+    return name, device
+
+
+def model_stats(model) -> dict:
+    """Slices per stack, edges and mean edges per u-bin of the packed model."""
+    try:
+        from .backends.plan import pack_model
+    except ImportError:  # before the host planner moved into backends/
+        from .packed import pack_model
+
+    pk = pack_model(model)
+    return {
+        "slices": [len(st.sheets) for st in model.stacks],
+        "edges": len(pk.edges),
+        "mean_edges_per_bin": round(pk.mean_edges_per_bin(), 3),
+        "bin_width": pk.bin_width,
+        "delta": pk.delta,
+        "consensus": model.params.consensus,
+    }
+
+
+# -- 1. backends -------------------------------------------------------------------
+def time_field(backend, model, g: int, *, consensus=None, repeat: int = 3, warmup: int = 1):
+    """Time ``evaluate_grid`` of a g^3 grid; returns (row fields, the field volume).
+
+    Untimed: ``prepare`` + an 8^3 evaluation (kernel compile or cache load),
+    the preallocated and touched output volume, ``warmup`` evaluations.
+    """
+    import numpy as np
+
+    from .grid import GridSpec
+
+    t0 = time.perf_counter()
+    backend.prepare(model)
+    backend.evaluate_grid(model, GridSpec.cube(8), consensus=consensus)
+    setup_s = time.perf_counter() - t0
+    grid = GridSpec.cube(g)
+    out = np.empty(grid.shape, np.float32)
+    out[...] = 0.0  # touch the pages outside the timed region
+    with PeakMemory() as mem:
+        # the result is `out`, a host array: the device is synchronised before the clock stops
+        runs = time_runs(
+            lambda: backend.evaluate_grid(model, grid, consensus=consensus, out=out),
+            repeat=repeat,
+            warmup=warmup,
+        )
+    output_mib = out.nbytes / 2**20
+    row = {
+        "status": "ok",
+        "setup_s": setup_s,
+        "compile_s": getattr(backend, "compile_seconds", None),
+        **summarize(runs.times),
+        "mvoxel_s": g**3 / runs.median / 1e6,
+        "peak_rss_mib": mem.peak_mib,
+        "delta_rss_mib": mem.delta_mib,
+        # growth during the evaluations plus the (pre-touched) output volume
+        "eval_rss_mib": None if mem.delta_mib is None else mem.delta_mib + output_mib,
+        "threads": getattr(backend, "threads", None),
+    }
+    return row, out
+
+
+def run_backends(
+    model,
+    backends,
+    grids: list[int],
+    *,
+    consensus: str | None = None,
+    repeat: int = 3,
+    warmup: int = 1,
+    numpy_repeat: int | None = None,
+    numpy_warmup: int | None = None,
+    numpy_max: int = 128,
+    extra: dict | None = None,
+    log=print,
+) -> tuple[list[dict], dict]:
+    """Time ``evaluate_grid`` per backend and grid size. Returns (rows, skipped).
+
+    ``backends``: bench ids, or a ``{bench id: backend}`` dict from `make_backends`
+    (reused across models).  The NumPy reference runs ``numpy_repeat`` /
+    ``numpy_warmup`` times (default ``repeat`` / ``warmup``) up to ``numpy_max``^3;
+    the other rows get the speed-up over it and the largest difference.
+    ``extra``: fields copied into every row (model name, statistics).
+    """
+    import numpy as np
+
+    if isinstance(backends, dict):
+        bes, skipped = backends, {}
+    else:
+        bes, skipped = make_backends(backends)
+    mode = consensus or model.params.consensus
     rows = []
     for g in grids:
         ref_med = ref_out = None
-        grid = GridSpec.cube(g)
         for bid, be in bes.items():
-            row = {"backend": bid, "label": be.label, "grid": g}
+            row = {**(extra or {}), "backend": bid, "label": be.label, "grid": g}
+            row["consensus"] = mode
             if bid == "numpy" and g > numpy_max:
                 row["status"] = f"skipped above {numpy_max}^3 (reference; --numpy-max)"
                 rows.append(row)
                 continue
-            t0 = time.perf_counter()
-            be.evaluate_grid(model, GridSpec.cube(8))  # prepare + compile / load kernels
-            row["setup_s"] = time.perf_counter() - t0
-            out = np.empty(grid.shape, np.float32)
-            out[...] = 0.0  # touch the pages outside the timed region
-            with PeakMemory() as mem:
-                for _ in range(warmup):
-                    be.evaluate_grid(model, grid, out=out)
-                times = []
-                for _ in range(repeat):
-                    t0 = time.perf_counter()
-                    be.evaluate_grid(model, grid, out=out)
-                    times.append(time.perf_counter() - t0)
-            row.update(
-                status="ok",
-                **summarize(times),
-                mvoxel_s=g**3 / statistics.median(times) / 1e6,
-                peak_rss_mib=mem.peak_mib,
-                delta_rss_mib=mem.delta_mib,
-                threads=getattr(be, "threads", None),
+            ref = bid == "numpy"
+            fields, out = time_field(
+                be,
+                model,
+                g,
+                consensus=mode,
+                repeat=(numpy_repeat or repeat) if ref else repeat,
+                warmup=(warmup if numpy_warmup is None else numpy_warmup) if ref else warmup,
             )
-            if bid == "numpy":
-                ref_med, ref_out = row["median_s"], out.copy()
+            row.update(fields)
+            if ref:
+                ref_med, ref_out = row["median_s"], out
             elif ref_med is not None:
                 row["speedup_vs_numpy"] = ref_med / row["median_s"]
                 row["max_abs_diff_vs_numpy"] = float(np.max(np.abs(out - ref_out)))
             rows.append(row)
             log(
-                f"  field {g:5d}^3 {bid:12s} {row['median_s']:9.4f} s "
+                f"  field {g:5d}^3 {bid:18s} {row['median_s']:9.4f} s "
                 f"[{row['min_s']:.4f}-{row['max_s']:.4f}]  {row['mvoxel_s']:8.1f} Mvox/s"
+                f"  x{_f(row.get('speedup_vs_numpy'), '.1f')}"
+                f"  peak {_f(row['eval_rss_mib'], '.0f')} MiB"
             )
             del out
     return rows, skipped
@@ -342,6 +298,66 @@ def best_backend(rows: list[dict]) -> str | None:
     non_ref = [r for r in ok if r["backend"] != "numpy"] or ok
     g = max(r["grid"] for r in non_ref)
     return min((r for r in non_ref if r["grid"] == g), key=lambda r: r["median_s"])["backend"]
+
+
+def run_memmap(backend, bid: str, model, g: int, *, consensus=None, folder=None) -> dict:
+    """One chunked evaluation of g^3 into ``np.lib.format.open_memmap``: time and peak RSS."""
+    import numpy as np
+
+    from .grid import GridSpec, default_max_memory
+
+    grid = GridSpec.cube(g)
+    budget = default_max_memory()
+    per_row = grid.shape[1] * grid.shape[2] * backend.working_bytes_per_voxel
+    slabs = -(-grid.shape[0] // max(1, budget // per_row))
+    with tempfile.TemporaryDirectory(dir=folder) as d:
+        path = Path(d) / f"field_{g}.npy"
+        out = np.lib.format.open_memmap(path, mode="w+", dtype=np.float32, shape=grid.shape)
+
+        def evaluate(target):
+            backend.evaluate_grid(model, grid, consensus=consensus, out=target)
+            target.flush()  # the pages reach the file inside the timed region
+
+        with PeakMemory(0.05, split=True) as mem:
+            runs = time_runs(functools.partial(evaluate, out), repeat=1)
+        sec = runs.times[0]
+        size = path.stat().st_size
+        sample = float(out[g // 2, g // 2, g // 2])
+        del out
+    return {
+        "grid": g,
+        "backend": bid,
+        "seconds": sec,
+        "mvoxel_s": g**3 / sec / 1e6,
+        "slabs": int(slabs),
+        "budget_mib": budget / 2**20,
+        "peak_rss_mib": mem.peak_mib,
+        "rss_before_mib": mem.base_mib,
+        "peak_anon_rss_mib": mem.peak_anon_mib,
+        "anon_rss_before_mib": mem.anon_before_mib,
+        "peak_file_rss_mib": mem.peak_file_mib,
+        "file_gib": size / 2**30,
+        "centre_value": sample,
+    }
+
+
+def cold_compile_seconds() -> float | None:
+    """Kernel compile time of the Warp module with an empty cache (a subprocess)."""
+    code = (
+        "import numpy as np\n"
+        "from neusoga_warp.backends import get_backend\n"
+        "be = get_backend('warp', 'cpu')\n"
+        "be.transition(np.zeros(2), 2)\n"
+        "print(be.compile_seconds)\n"
+    )
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, WARP_CACHE_PATH=d)
+        r = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+        )
+    if r.returncode != 0:
+        return None
+    return float(r.stdout.strip().splitlines()[-1])
 
 
 # -- 2. end to end -------------------------------------------------------------------
@@ -363,12 +379,11 @@ def run_e2e(
     from .pipeline import reconstruct
 
     backend, device = _backend_request(backend_id)
-    runs = []
     stats = None
     with tempfile.TemporaryDirectory(prefix="neusoga-bench-") as tmp:
-        for i in range(warmup + repeat):
+
+        def one_run():
             with PeakMemory() as mem:
-                t0 = time.perf_counter()
                 res = reconstruct(
                     points,
                     grid=grid,
@@ -382,25 +397,26 @@ def run_e2e(
                 t1 = time.perf_counter()
                 export_mesh(res.mesh, Path(tmp) / "mesh.ply")
                 res.timings.add("export", time.perf_counter() - t1)
-                total = time.perf_counter() - t0
-            if i < warmup:
-                continue
-            runs.append(
-                {
-                    "total_s": total,
-                    "stages": dict(res.timings.stages),
-                    "worker": dict(res.timings.worker),
-                    "workers": res.timings.workers,
-                    "stage_peak_rss_mib": dict(res.timings.peak_rss_mib),
-                    "peak_rss_mib": mem.peak_mib,
-                    "delta_rss_mib": mem.delta_mib,
-                    "children_peak_rss_mib": mem.children_peak_mib,
-                }
-            )
-            if stats is None:
+            return res, mem
+
+        def keep(run):
+            nonlocal stats
+            res, mem = run
+            if stats is None:  # the mesh statistics, outside the timed region
                 stats = mesh_stats(res.mesh)
                 stats["backend"] = res.backend
-            del res
+            return {
+                "stages": dict(res.timings.stages),
+                "worker": dict(res.timings.worker),
+                "workers": res.timings.workers,
+                "stage_peak_rss_mib": dict(res.timings.peak_rss_mib),
+                "peak_rss_mib": mem.peak_mib,
+                "delta_rss_mib": mem.delta_mib,
+                "children_peak_rss_mib": mem.children_peak_mib,
+            }
+
+        timed = time_runs(one_run, repeat=repeat, warmup=warmup, keep=keep)
+    runs = timed.results
     stage_names = list(runs[0]["stages"])
     stages = {k: summarize([r["stages"].get(k, 0.0) for r in runs]) for k in stage_names}
     worker = {
@@ -411,7 +427,7 @@ def run_e2e(
         "grid": grid,
         "backend": backend_id,
         "sample_s": n_sample_s,
-        **summarize([r["total_s"] for r in runs]),
+        **summarize(timed.times),
         "stages": stages,
         "worker_s": worker,
         "stage_peak_rss_mib": runs[-1]["stage_peak_rss_mib"],
@@ -457,8 +473,9 @@ def run_open3d(
     import open3d as o3d
 
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-    runs, mesh_info = [], None
-    for i in range(warmup + repeat):
+    mesh_info = None
+
+    def one_run():
         with PeakMemory() as mem:
             t0 = time.perf_counter()
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points)))
@@ -470,31 +487,29 @@ def run_open3d(
                 pcd, depth=depth
             )
             t3 = time.perf_counter()
-        if i < warmup:
-            continue
-        runs.append(
-            {
-                "estimate_normals": t1 - t0,
-                "orient_normals": t2 - t1,
-                "poisson": t3 - t2,
-                "total": t3 - t0,
-                "peak": mem.peak_mib,
-                "delta": mem.delta_mib,
-            }
-        )
-        if mesh_info is None:
+        stages = {"estimate_normals": t1 - t0, "orient_normals": t2 - t1, "poisson": t3 - t2}
+        return stages, mem, mesh
+
+    def keep(run):
+        nonlocal mesh_info
+        stages, mem, mesh = run
+        if mesh_info is None:  # outside the timed region
             mesh_info = {
                 "vertices": len(mesh.vertices),
                 "triangles": len(mesh.triangles),
                 "watertight": bool(mesh.is_watertight()),
             }
+        return {**stages, "peak": mem.peak_mib, "delta": mem.delta_mib}
+
+    timed = time_runs(one_run, repeat=repeat, warmup=warmup, keep=keep)
+    runs = timed.results
     row = {
         "method": f"open3d-poisson-d{depth}",
         "points": len(points),
         "depth": depth,
         "k_orient": k_orient,
         "knn": knn,
-        **summarize([r["total"] for r in runs]),
+        **summarize(timed.times),
         "stages": {
             k: summarize([r[k] for r in runs])
             for k in ("estimate_normals", "orient_normals", "poisson")
@@ -583,16 +598,7 @@ def run_suite(cfg: BenchConfig, log=print) -> dict:
     if e2e_bid in ("best", "auto"):
         from .backends import get_backend
 
-        be = get_backend("auto")
-        e2e_bid = (
-            "numpy"
-            if be.name == "numpy"
-            else (
-                "opencl"
-                if be.name == "opencl"
-                else f"warp-{'cuda' if be.device.startswith('cuda') else 'cpu'}"
-            )
-        )
+        e2e_bid = bench_id(get_backend("auto"))
     result["e2e_backend"] = e2e_bid
     if not cfg.skip_e2e:
         log(f"end to end ({e2e_bid}):")

@@ -1,13 +1,17 @@
 """``neusoga bench`` on a tiny configuration: structure and sanity of the JSON; no timing limits."""
 
 import argparse
+import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from neusoga_warp import benchmark
-from neusoga_warp.benchmark import PeakMemory, best_backend, summarize
+from neusoga_warp.benchmark import best_backend, parse_bench_id
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_tiny_suite_json(tmp_path, capsys):
@@ -94,9 +98,7 @@ def test_cli_registers_bench():
     assert args.func is cli_bench.cmd_bench
 
 
-def test_summarize_and_best():
-    s = summarize([3.0, 1.0, 2.0])
-    assert (s["median_s"], s["min_s"], s["max_s"]) == (2.0, 1.0, 3.0)
+def test_best_backend():
     rows = [
         {"status": "ok", "backend": "numpy", "grid": 64, "median_s": 0.1},
         {"status": "ok", "backend": "a", "grid": 64, "median_s": 0.5},
@@ -106,17 +108,40 @@ def test_summarize_and_best():
     assert best_backend(rows) == "b"
 
 
-def test_peak_memory_sees_an_allocation():
-    import mmap
+def test_bench_ids():
+    assert parse_bench_id("numpy") == ("numpy", None, None, "separable")
+    assert parse_bench_id("warp-cpu") == ("warp", "cpu", None, "separable")
+    assert parse_bench_id("warp-cpu-3-direct") == ("warp", "cpu", 3, "direct")
+    assert parse_bench_id("warp-cuda") == ("warp", "cuda", None, "separable")
+    for bad in ("warp", "warp-cpu-0", "warp-cuda-2", "warp-gpu", "cuda", "numpy-direct"):
+        with pytest.raises(ValueError, match="unknown bench backend"):
+            parse_bench_id(bad)
+    bes, skipped = benchmark.make_backends(["numpy", "warp-tpu"])
+    assert list(bes) == ["numpy"] and list(skipped) == ["warp-tpu"]
 
-    # fresh anonymous pages, touched: numpy's buffer could come from memory an
-    # allocator kept resident after an earlier test (then RSS does not grow)
-    with PeakMemory() as m:
-        a = mmap.mmap(-1, 64 << 20)
-        for i in range(0, len(a), 4096):
-            a[i] = 1
-    a.close()
-    if m.peak_mib is None:
-        pytest.skip("no RSS measurement on this platform")
-    # the high-water mark includes the 64 MiB array (10% for allocator slack)
-    assert m.delta_mib >= 64 * 0.9
+
+def test_bench_backends_script_uses_the_suite(tmp_path, capsys):
+    """bench/bench_backends.py on the fixture model: rows of `run_backends`, memmap run."""
+    spec = importlib.util.spec_from_file_location(
+        "bench_backends", REPO / "bench/bench_backends.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "bb.json"
+    argv = ["--grids", "12", "--backends", "numpy", "warp-cpu-1", "bogus", "--meshes"]
+    argv += ["--repeat", "2", "--numpy-repeat", "1", "--memmap", "16"]
+    argv += ["--memmap-dir", str(tmp_path), "--out", str(out)]
+    assert script.main(argv) == 0
+    assert "| model_synthetic | 12^3 | numpy |" in capsys.readouterr().out
+    res = json.loads(out.read_text())
+    assert res["schema"] == script.SCHEMA_VERSION and "bogus" in res["skipped"]
+    ok = {r["backend"]: r for r in res["rows"] if r.get("status") == "ok"}
+    assert set(ok) == {"numpy", "warp-cpu-1"}
+    assert len(ok["numpy"]["times_s"]) == 1 and len(ok["warp-cpu-1"]["times_s"]) == 2
+    assert ok["warp-cpu-1"]["model"] == "model_synthetic"
+    assert ok["warp-cpu-1"]["model_edges"] > 0
+    # float32 kernel against the float64 reference (SPEC 9: atol 1e-4)
+    assert ok["warp-cpu-1"]["max_abs_diff_vs_numpy"] <= 1e-4
+    mm = res["memmap"]
+    assert mm["backend"] == "warp-cpu-1" and mm["grid"] == 16 and mm["seconds"] > 0
+    assert mm["file_gib"] * 2**30 >= 16**3 * 4  # the .npy holds the float32 volume
