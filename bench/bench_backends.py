@@ -107,6 +107,8 @@ def print_table(rows, skipped, cold, numpy_max, memmap) -> None:
 
 
 def main(argv=None):
+    from neusoga_warp.benchmark import add_timing_arguments
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--grids", type=int, nargs="+", default=[64, 128, 256])
     ap.add_argument("--backends", nargs="+", default=["numpy", "warp-cpu-1", "warp-cpu", "opencl"])
@@ -118,10 +120,9 @@ def main(argv=None):
     )
     ap.add_argument("--points", type=int, default=100_000, help="points sampled per mesh")
     ap.add_argument("--consensus", default=None, help="hull | intersection | vote (model default)")
-    ap.add_argument("--repeat", type=int, default=5, help="timed runs per configuration")
-    ap.add_argument("--numpy-repeat", type=int, default=2, help="timed runs of the reference")
+    add_timing_arguments(ap, repeat=5, numpy_max=256)
     ap.add_argument(
-        "--numpy-max", type=int, default=256, help="skip the NumPy reference above this grid size"
+        "--numpy-repeat", type=int, default=2, help="timed runs of the reference (no warm-up)"
     )
     ap.add_argument(
         "--cold-compile",
@@ -139,6 +140,8 @@ def main(argv=None):
     ap.add_argument("--memmap-dir", type=Path, default=None, help="folder for that .npy (temp)")
     ap.add_argument("--out", type=Path, default=None, help="JSON file (default bench/results/...)")
     args = ap.parse_args(argv)
+    if args.repeat < 1 or args.numpy_repeat < 1 or args.warmup < 0:
+        ap.error("--repeat and --numpy-repeat must be >= 1 and --warmup >= 0")
 
     from neusoga_warp.benchmark import (
         cold_compile_seconds,
@@ -169,7 +172,7 @@ def main(argv=None):
             args.grids,
             consensus=args.consensus,
             repeat=args.repeat,
-            warmup=1,
+            warmup=args.warmup,
             numpy_repeat=args.numpy_repeat,
             numpy_warmup=0,
             numpy_max=args.numpy_max,

@@ -49,6 +49,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "BenchConfig",
     "PeakMemory",
+    "add_timing_arguments",
     "bench_id",
     "best_backend",
     "cold_compile_seconds",
@@ -805,6 +806,15 @@ def plot(result: dict, path) -> str | None:
 
 
 # -- command line -------------------------------------------------------------------------
+def add_timing_arguments(p, *, repeat: int, numpy_max: int) -> None:
+    """``--repeat``, ``--warmup``, ``--numpy-max`` (this suite and ``bench/bench_backends.py``)."""
+    p.add_argument("--repeat", type=int, default=repeat, help="timed runs per configuration")
+    p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
+    p.add_argument(
+        "--numpy-max", type=int, default=numpy_max, help="largest grid for the NumPy reference"
+    )
+
+
 def add_arguments(p) -> None:
     p.add_argument(
         "--mesh",
@@ -831,11 +841,7 @@ def add_arguments(p) -> None:
         default="best",
         help="backend id for the end-to-end run: best (fastest measured), auto, or an id",
     )
-    p.add_argument("--repeat", type=int, default=3, help="timed runs per configuration")
-    p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
-    p.add_argument(
-        "--numpy-max", type=int, default=128, help="largest grid for the NumPy reference"
-    )
+    add_timing_arguments(p, repeat=3, numpy_max=128)
     p.add_argument(
         "--workers", type=int, default=None, help="observation processes (default: cores)"
     )
