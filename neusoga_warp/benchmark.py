@@ -39,7 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from .measure import PeakMemory, machine_info, summarize, time_runs
@@ -873,27 +873,10 @@ def config_from_args(args) -> BenchConfig:
         from .errors import NeusogaError
 
         raise NeusogaError("--repeat must be >= 1 and --warmup >= 0")
-    return BenchConfig(
-        mesh=args.mesh,
-        points=args.points,
-        grids=args.grids,
-        backends=args.backends,
-        backend_grids=args.backend_grids,
-        e2e_backend=args.e2e_backend,
-        repeat=args.repeat,
-        warmup=args.warmup,
-        numpy_max=args.numpy_max,
-        workers=args.workers,
-        max_memory=parse_memory(args.max_memory) if args.max_memory else None,
-        mesh_method=args.mesh_method,
-        open3d=args.open3d,
-        poisson_depths=args.poisson_depths,
-        o3d_k=args.o3d_k,
-        o3d_knn=args.o3d_knn,
-        skip_backends=args.skip_backends,
-        skip_e2e=args.skip_e2e,
-        seed=args.seed,
-    )
+    # every BenchConfig field is an option of the same name (add_arguments)
+    values = {f.name: getattr(args, f.name) for f in fields(BenchConfig)}
+    values["max_memory"] = parse_memory(args.max_memory) if args.max_memory else None
+    return BenchConfig(**values)
 
 
 def main_from_args(args) -> int:
