@@ -235,8 +235,8 @@ def evaluate_field(sheets: SheetSet, stacks: StackSet, p: wp.vec3, mode: int, ep
 
 # -- primitive kernels (fixtures) -------------------------------------------
 @wp.kernel
-def transition_kernel(s: wp.array(dtype=float), n: int, out_h: wp.array(dtype=float)):
-    i = wp.tid()
+def transition_kernel(s: wp.array(dtype=float), n: int, offset: int, out_h: wp.array(dtype=float)):
+    i = wp.tid() + offset
     out_h[i] = compute_transition(s[i], n)
 
 
@@ -247,10 +247,11 @@ def csg_kernel(
     y: wp.array(dtype=float),
     z: wp.array(dtype=float),
     a: float,
+    offset: int,
     out_value: wp.array(dtype=float),
 ):
     """op 0: S_abs(x), 1: softMin(x, y), 2: softMax(x, y), 3: softMedian(x, y, z)."""
-    i = wp.tid()
+    i = wp.tid() + offset
     r = float(0.0)
     if op == 0:
         r = smooth_abs(x[i], a)
@@ -265,9 +266,13 @@ def csg_kernel(
 
 @wp.kernel
 def sheet_points_kernel(
-    sheets: SheetSet, sheet: int, uv: wp.array(dtype=wp.vec2), out_field: wp.array(dtype=float)
+    sheets: SheetSet,
+    sheet: int,
+    uv: wp.array(dtype=wp.vec2),
+    offset: int,
+    out_field: wp.array(dtype=float),
 ):
-    i = wp.tid()
+    i = wp.tid() + offset
     p = uv[i]
     out_field[i] = evaluate_sheet(sheets, sheet, p[0], p[1])
 
@@ -278,9 +283,10 @@ def stack_points_kernel(
     stacks: StackSet,
     axis: int,
     points: wp.array(dtype=wp.vec3),
+    offset: int,
     out_field: wp.array(dtype=float),
 ):
-    i = wp.tid()
+    i = wp.tid() + offset
     out_field[i] = evaluate_stack(sheets, stacks, axis, points[i])
 
 
@@ -292,10 +298,11 @@ def psps_support_kernel(
     h: float,
     count: int,
     n: int,
+    offset: int,
     out_support: wp.array(dtype=wp.vec2i),
 ):
     """Indices (0..K+1) of the non-zero B_i, ascending, -1 padded."""
-    i = wp.tid()
+    i = wp.tid() + offset
     k = locate_knot(w[i], m0, spacing, count)
     s = compute_knot_offset(w[i], k, m0, spacing, h)
     b_lo = compute_transition(-s, n)
@@ -363,11 +370,12 @@ def psps_pairs_kernel(
     h: float,
     count: int,
     n: int,
+    offset: int,
     out_knot: wp.array(dtype=wp.int32),
     out_weights: wp.array(dtype=wp.vec2),
 ):
     """Per w sample: knot k and the weights (B_k, B_{k+1}) = (H(-s), H(s))."""
-    i = wp.tid()
+    i = wp.tid() + offset
     k = locate_knot(w[i], m0, spacing, count)
     s = compute_knot_offset(w[i], k, m0, spacing, h)
     out_knot[i] = k

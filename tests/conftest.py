@@ -38,11 +38,17 @@ def required_backends() -> set[str]:
 
 
 def make_backend(backend_id: str):
-    name, device = _SPECS[backend_id]
+    """A backend by test id; ``warp-cpu-N`` is the Warp CPU backend with N threads."""
     try:
+        if backend_id.startswith("warp-cpu-"):
+            from neusoga_warp.backends.warp_backend import WarpBackend
+
+            return WarpBackend("cpu", threads=int(backend_id.rsplit("-", 1)[1]))
+        name, device = _SPECS[backend_id]
         return get_backend(name, device)
     except BackendUnavailable as exc:
-        if backend_id in required_backends():
+        base = "warp-cpu" if backend_id.startswith("warp-cpu-") else backend_id
+        if base in required_backends():
             pytest.fail(f"backend {backend_id} is required (NEUSOGA_REQUIRE_BACKENDS) but: {exc}")
         pytest.skip(f"{backend_id} not available: {exc}")
 

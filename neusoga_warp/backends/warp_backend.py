@@ -443,7 +443,7 @@ class WarpBackend(KernelCSG, Backend):
         n = check_order(n)
         s_d, shape = self._f32(s)
         host, out = self._out((int(np.prod(shape, dtype=np.int64)),))
-        self._launch(self.kernels.transition_kernel, out.shape[0], lambda _o: [s_d, n], [out])
+        self._launch(self.kernels.transition_kernel, out.shape[0], lambda o: [s_d, n, o], [out])
         return self._host(host, out).reshape(shape)
 
     def _csg(self, op, a, *arrays):
@@ -456,7 +456,7 @@ class WarpBackend(KernelCSG, Backend):
         self._launch(
             self.kernels.csg_kernel,
             out.shape[0],
-            lambda _o: [op, devs[0], devs[1], devs[2], float(a)],
+            lambda o: [op, devs[0], devs[1], devs[2], float(a), o],
             [out],
         )
         return self._host(host, out).reshape(shape)
@@ -473,7 +473,7 @@ class WarpBackend(KernelCSG, Backend):
         ss = self._sheet_set(edges, bs, be, len(bs) - 1, DEFAULT_BIN_LO, width, delta, n, keep)
         uv_d = self._to_device(uv, self._wp.vec2)
         host, out = self._out((len(uv),))
-        self._launch(self.kernels.sheet_points_kernel, len(uv), lambda _o: [ss, 0, uv_d], [out])
+        self._launch(self.kernels.sheet_points_kernel, len(uv), lambda o: [ss, 0, uv_d, o], [out])
         return self._host(host, out)
 
     def stack_field(self, stack: Stack, points, *, delta, n, tau):
@@ -485,7 +485,10 @@ class WarpBackend(KernelCSG, Backend):
         p_d = self._to_device(pts, self._wp.vec3)
         host, out = self._out((len(pts),))
         self._launch(
-            self.kernels.stack_points_kernel, len(pts), lambda _o: [ss, st, stack.axis, p_d], [out]
+            self.kernels.stack_points_kernel,
+            len(pts),
+            lambda o: [ss, st, stack.axis, p_d, o],
+            [out],
         )
         return self._host(host, out)
 
@@ -500,12 +503,12 @@ class WarpBackend(KernelCSG, Backend):
             float(np.float32(x))
             for x in (stack.first_knot, stack.spacing, tau * stack.spacing / 2.0)
         )
-        wp.launch(
+        K = len(stack.sheets)
+        self._launch(
             self.kernels.psps_support_kernel,
-            dim=p,
-            inputs=[w_d, m0, spacing, h, len(stack.sheets), n],
-            outputs=[out],
-            device=self._dev,
+            p,
+            lambda o: [w_d, m0, spacing, h, K, n, o],
+            [out],
         )
         return out.numpy().astype(np.int32).reshape(p, 2)
 
@@ -585,6 +588,7 @@ class WarpBackend(KernelCSG, Backend):
                     float(pk.stack_h[axis]),
                     K,
                     pk.n,
+                    0,
                 ],
                 outputs=[knot, weights],
                 device=self._dev,
