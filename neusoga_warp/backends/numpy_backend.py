@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import reference as ref
+from ..errors import BackendUnavailable
 from ..grid import GridSpec
 from ..model import Model, Sheet, Stack
 from ..reference.psps import PLANE_AXES
@@ -48,7 +49,10 @@ class NumpyBackend(Backend):
     def __init__(self, device: str | None = None):
         super().__init__("cpu" if device in (None, "auto") else device)
         if self.device != "cpu":
-            raise ValueError(f"the numpy backend runs on 'cpu' only, not {device!r}")
+            raise BackendUnavailable(
+                f"the numpy backend runs on 'cpu' only, not {device!r}; "
+                "for a GPU use --backend warp (or auto)"
+            )
 
     def transition(self, s, n):
         return ref.H(s, n)
