@@ -124,7 +124,7 @@ def load_models(meshes: list[str], n_points: int):
 
 
 def model_stats(model) -> dict:
-    from neusoga_warp.packed import pack_model
+    from neusoga_warp.backends.plan import pack_model
 
     pk = pack_model(model)
     return {

@@ -1,10 +1,10 @@
 /* neusoga.cl -- NeuSOGA fields in OpenCL C 1.2, float32 (SPEC.md sections 1-7).
  *
- * Host wrapper: neusoga_warp/backends/opencl_backend.py.  The model arrays are
- * the shared `neusoga_warp.packed.PackedModel` (edges, u-bin CSR lists), plus
- * one derived per-edge array `edge_nrm` = (|dx|, sign(dx) dy) / |p1 - p0|
- * computed once on the host in float64, so that the signed distance below an
- * edge's line is
+ * Host wrapper: neusoga_warp/backends/opencl_backend.py; every host-side
+ * array is made by the shared planner neusoga_warp/backends/plan.py (edges,
+ * u-bin CSR lists, slot tables), including the per-edge `edge_nrm` =
+ * (|dx|, sign(dx) dy) / |p1 - p0| (float64 on the host), so that the signed
+ * distance below an edge's line is
  *
  *     d = sign(dx) (dx (y0 - v) + dy (u - x0)) / sqrt(dx^2 + dy^2)
  *       = edge_nrm.x * (y0 - v) + edge_nrm.y * (u - x0)
@@ -23,18 +23,27 @@
  *   k_sheet_plane      grid path 1: every needed sheet once per (u, v) column
  *   k_grid_voxels      grid path 2: per-voxel PSPS blend + consensus (fused)
  *
+ * The float32 sequences are those of kernels/warp_field.py (H from the one
+ * table IH_COEF = plan.H_COEF, which the host prepends to this source as
+ * exact hex literals with NEU_MAX_ORDER; S_abs as a (x^2 (1 - x/3) + 1/3);
+ * knots by floor(x + 0.5)); consensus modes are compile-time constants of
+ * separate kernels (k_model_points_<mode>, k_grid_voxels*_<mode>).
+ *
  * Conventions: outputs last with an out_ prefix; global id 0 is the fastest
  * varying (contiguous) array index, so work-items of one work-group touch
  * consecutive memory.  Grid kernels take padded global sizes and guard.
  */
-
-#define NEU_MAX_ORDER 8
 
 /* PoCL (3.0) marks its built-ins (fmin, clamp, floor, round, ...) and, at
  * its default settings, user helpers as not inlinable: every call stays a
  * call and blocks vectorization of the work-item loop.  So the helpers are
  * forced inline and the few built-ins needed are spelled out below. */
 #define NEU_INLINE inline __attribute__((always_inline))
+
+/* No a * b + c -> fma contraction: Warp's CPU code does not contract, and
+ * with it off the two kernel languages give bit-identical primitives
+ * (H, CSG, sheets, stacks on tests/test_primitives_large.py's inputs). */
+#pragma OPENCL FP_CONTRACT OFF
 
 /* Type-generic (float or float8) min / max / abs: vector ternaries select
  * per component. */
@@ -50,20 +59,6 @@ NEU_INLINE int neu_floor_int(float x)
     const int i = (int)x; /* truncates toward zero */
     return ((float)i > x) ? i - 1 : i;
 }
-
-/* (-1)^k C(n, k) / n!  for n = 0..8, k = 0..4 (k <= n/2 is all H needs). */
-__constant float IH_COEF[NEU_MAX_ORDER + 1][5] = {
-    {1.0f, 0.0f, 0.0f, 0.0f, 0.0f},
-    {1.0f, -1.0f, 0.0f, 0.0f, 0.0f},
-    {0.5f, -1.0f, 0.5f, 0.0f, 0.0f},
-    {1.0f / 6.0f, -3.0f / 6.0f, 3.0f / 6.0f, -1.0f / 6.0f, 0.0f},
-    {1.0f / 24.0f, -4.0f / 24.0f, 6.0f / 24.0f, -4.0f / 24.0f, 1.0f / 24.0f},
-    {1.0f / 120.0f, -5.0f / 120.0f, 10.0f / 120.0f, -10.0f / 120.0f, 5.0f / 120.0f},
-    {1.0f / 720.0f, -6.0f / 720.0f, 15.0f / 720.0f, -20.0f / 720.0f, 15.0f / 720.0f},
-    {1.0f / 5040.0f, -7.0f / 5040.0f, 21.0f / 5040.0f, -35.0f / 5040.0f, 35.0f / 5040.0f},
-    {1.0f / 40320.0f, -8.0f / 40320.0f, 28.0f / 40320.0f, -56.0f / 40320.0f,
-     70.0f / 40320.0f},
-};
 
 /* H(s, n) = FF(n (s + 1) / 2, n), FF the Irwin-Hall CDF (SPEC 1).
  * Evaluated on the lower half t' = min(t, n - t) <= n/2 and mirrored, so the
@@ -118,8 +113,6 @@ NEU_INLINE int u_bin(float u, int nbins, float bin_lo, float bin_width)
         for (int j = bin_start[b]; j < j1; ++j) {                              \
             const int e = bin_edges[j];                                        \
             const float4 p = edges[e]; /* x0, y0, x1, y1 */                    \
-            if (p.z == p.x)                                                    \
-                continue; /* vertical in float32: W = 0 */                     \
             const float W = H((u - p.z) * inv_delta, n) - H((u - p.x) * inv_delta, n); \
             if (W == 0.0f)                                                     \
                 continue;                                                      \
@@ -173,7 +166,8 @@ NEU_INLINE float stack_eval(SHEET_PARAMS, int first, int K, float m0, float spac
     NEU_INLINE T s_abs##SFX(T d, float a)                                      \
     {                                                                          \
         const T ad = NEU_ABS(d);                                               \
-        const T in = d * d / a - ad * ad * ad / (3.0f * a * a) + a / 3.0f;     \
+        const T x = ad * (1.0f / a);                                           \
+        const T in = a * (x * x * (1.0f - x * (1.0f / 3.0f)) + 1.0f / 3.0f);   \
         return (ad < a) ? in : ad;                                             \
     }                                                                          \
     NEU_INLINE T soft_min##SFX(T A, T B, float a)                              \
@@ -273,12 +267,13 @@ __kernel void k_stack_points(SHEET_PARAMS, const int first, const int K, const f
 /* The whole model at (count, 3) normalized points.
  * stack_i = [first_x, first_y, first_z, K_x, K_y, K_z]
  * stack_f = [m0_x, m0_y, m0_z, Delta_x, Delta_y, Delta_z, h_x, h_y, h_z]
- * parts != 0: out_parts[j * count + i], j = side, front, top, x, y, z. */
-__kernel void k_model_points(SHEET_PARAMS, __global const int *stack_i,
-                             __global const float *stack_f, __global const float *pts,
-                             const int count, const float inv_delta, const int n,
-                             const float eps, const int mode, const int parts,
-                             __global float *out_f, __global float *out_parts)
+ * PARTS: out_parts[j * count + i], j = side, front, top, x, y, z.
+ * MODE and PARTS are compile-time constants of each k_model_points_* kernel. */
+NEU_INLINE void model_point(SHEET_PARAMS, __global const int *stack_i,
+                            __global const float *stack_f, __global const float *pts,
+                            const int count, const float inv_delta, const int n,
+                            const float eps, const int mode, const int parts,
+                            __global float *out_f, __global float *out_parts)
 {
     const int i = get_global_id(0);
     if (i >= count)
@@ -307,6 +302,23 @@ __kernel void k_model_points(SHEET_PARAMS, __global const int *stack_i,
     }
 }
 
+#define MODEL_POINTS_KERNEL(NAME, MODE, PARTS)                                                \
+    __kernel void NAME(SHEET_PARAMS, __global const int *stack_i,                             \
+                       __global const float *stack_f, __global const float *pts,              \
+                       const int count, const float inv_delta, const int n, const float eps,  \
+                       __global float *out_f, __global float *out_parts)                      \
+    {                                                                                         \
+        model_point(SHEET_ARGS, stack_i, stack_f, pts, count, inv_delta, n, eps, MODE, PARTS, \
+                    out_f, out_parts);                                                        \
+    }
+
+MODEL_POINTS_KERNEL(k_model_points_hull, MODE_HULL, 0)
+MODEL_POINTS_KERNEL(k_model_points_intersection, MODE_INTERSECTION, 0)
+MODEL_POINTS_KERNEL(k_model_points_vote, MODE_VOTE, 0)
+MODEL_POINTS_KERNEL(k_model_points_hull_parts, MODE_HULL, 1)
+MODEL_POINTS_KERNEL(k_model_points_intersection_parts, MODE_INTERSECTION, 1)
+MODEL_POINTS_KERNEL(k_model_points_vote_parts, MODE_VOTE, 1)
+
 /* ---- grid kernels (separable evaluation) -------------------------------- */
 
 /* out_plane[(j * nu + iu) * nv + iv] = F_{sheet_ids[j]}(u[iu], v[iv]).
@@ -327,21 +339,16 @@ __kernel void k_sheet_plane(SHEET_PARAMS, __global const int *sheet_ids,
 }
 
 /* B_k F_k + B_{k+1} F_{k+1} from the planes of one axis.  slot[2 i + j] is
- * the plane slot of the sheet with weight wt[2 i + j], or -1 (cap, empty
- * sheet, zero weight): that term then gets weight 0 on a harmless load of
- * slot 0, so the loads are unconditional and the work-item loop vectorizes.
- * (Scalar int/float arrays, not int2/float2: LLVM's loop vectorizer rejects
- * loops that already contain vector-typed values.) */
+ * the plane slot of the term with weight wt[2 i + j]; the planner gives an
+ * absent term (cap, empty sheet, zero weight) slot 0 and weight 0, so the
+ * loads are unconditional and the work-item loop vectorizes.  (Scalar
+ * int/float arrays, not int2/float2: LLVM's loop vectorizer rejects loops
+ * that already contain vector-typed values.) */
 NEU_INLINE float blend(__global const float *plane, __global const int *slot,
                        __global const float *wt, int i, size_t stride, size_t off)
 {
-    const int s0 = slot[2 * i], s1 = slot[2 * i + 1];
-    const float w0 = s0 >= 0 ? wt[2 * i] : 0.0f;
-    const float w1 = s1 >= 0 ? wt[2 * i + 1] : 0.0f;
-    float acc = 0.0f;
-    acc += w0 * plane[(size_t)(s0 < 0 ? 0 : s0) * stride + off];
-    acc += w1 * plane[(size_t)(s1 < 0 ? 0 : s1) * stride + off];
-    return acc;
+    return wt[2 * i] * plane[(size_t)slot[2 * i] * stride + off] +
+           wt[2 * i + 1] * plane[(size_t)slot[2 * i + 1] * stride + off];
 }
 
 /* Per voxel of an [nx, ny, nz] block: views from plane slot 0 of each axis,
@@ -399,13 +406,8 @@ NEU_INLINE void grid_voxel(__global const float *plane_x, __global const float *
 NEU_INLINE float8 blend_row8(__global const float *plane, __global const int *slot,
                              __global const float *wt, int i, size_t stride, size_t off)
 {
-    const int s0 = slot[2 * i], s1 = slot[2 * i + 1];
-    const float w0 = s0 >= 0 ? wt[2 * i] : 0.0f;
-    const float w1 = s1 >= 0 ? wt[2 * i + 1] : 0.0f;
-    float8 acc = (float8)(0.0f);
-    acc += w0 * NEU_LD8(plane + (size_t)(s0 < 0 ? 0 : s0) * stride + off);
-    acc += w1 * NEU_LD8(plane + (size_t)(s1 < 0 ? 0 : s1) * stride + off);
-    return acc;
+    return wt[2 * i] * NEU_LD8(plane + (size_t)slot[2 * i] * stride + off) +
+           wt[2 * i + 1] * NEU_LD8(plane + (size_t)slot[2 * i + 1] * stride + off);
 }
 
 NEU_INLINE void grid_voxel8(__global const float *plane_x, __global const float *plane_y,

@@ -167,11 +167,15 @@ def test_program_build_cached(ocl):
 
 
 def test_kernel_source_is_package_data():
-    from neusoga_warp.backends.opencl_backend import kernel_source
+    from neusoga_warp.backends.opencl_backend import kernel_file_text, kernel_source
+    from neusoga_warp.backends.plan import opencl_source_prelude
 
-    src = kernel_source()
-    assert "__kernel void k_sheet_plane8" in src
-    assert src == (ROOT / "kernels" / "neusoga.cl").read_text()
+    text = kernel_file_text()
+    assert "__kernel void k_sheet_plane8" in text
+    assert text == (ROOT / "kernels" / "neusoga.cl").read_text()
+    # the program is the planner's H table, then the file
+    assert kernel_source() == opencl_source_prelude() + text
+    assert "IH_COEF" in opencl_source_prelude() and "IH_COEF[" not in text.split("NEU_DEFINE_H")[0]
 
 
 # -- numerics -------------------------------------------------------------------
@@ -227,36 +231,49 @@ def test_parts_mode_matches_points(ocl):
 
 def test_device_alloc_limit_splits_block(ocl):
     """A block larger than CL_DEVICE_MAX_MEM_ALLOC_SIZE is evaluated in sub-slabs."""
+    from neusoga_warp.backends.plan import sub_slabs
+
     model = _model()
     grid = GridSpec.cube(32)
     ref = ocl.evaluate_grid(model, grid)
     saved = ocl.max_alloc
     try:
         ocl.max_alloc = 4 * 32 * 32 * 5  # 5 x-rows per device block
-        assert ocl._grid_rows(grid, parts=False) == 5
+        blocks = sub_slabs(grid, ocl._max_block_voxels(grid, parts=False))
+        assert [b.shape[0] for b in blocks] == [5] * 6 + [2]
         got = ocl.evaluate_grid(model, grid)
     finally:
         ocl.max_alloc = saved
     np.testing.assert_array_equal(got, ref)
 
 
-def test_agrees_with_warp_cpu_on_fused_grid(ocl):
-    """Two independent float32 kernel backends on the fused 32^3 model grid.
+@pytest.mark.parametrize("name", ["synthetic", "torus"])
+def test_agrees_with_warp_cpu(ocl, name):
+    """The two float32 kernel backends run the same float32 sequences (H table,
+    S_abs, edge distance, knot rounding; no fma contraction in OpenCL) on the
+    same planner arrays: they agree to 1e-6 on the fixture models (observed: bit
+    identical on PoCL / Warp CPU), grid, points and parts."""
+    from conftest import load_npz_fixture
 
-    Each is within 1e-4 of the float64 reference (SPEC 9), so they agree to
-    2e-4; in practice both are within ~1e-6 of it."""
     try:
         from neusoga_warp.backends import get_backend
 
         warp = get_backend("warp", "cpu")
     except (ImportError, BackendUnavailable) as exc:
         pytest.skip(f"Warp CPU backend not available: {exc}")
-    model = _model()
+    model = Model.from_dict(load_json_fixture(f"model_{name}.json"), source=name)
+    pts = load_npz_fixture(f"model_{name}_eval.npz")["points"]
     grid = GridSpec.cube(32)
     for mode in ("hull", "intersection", "vote"):
         a = ocl.evaluate_grid(model, grid, consensus=mode)
         b = warp.evaluate_grid(model, grid, consensus=mode)
-        np.testing.assert_allclose(a, b, rtol=0, atol=2e-4, err_msg=mode)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6, err_msg=mode)
+        a = ocl.evaluate_points(model, pts, consensus=mode)
+        b = warp.evaluate_points(model, pts, consensus=mode)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6, err_msg=mode)
+    pa, pb = ocl.evaluate_grid(model, grid, parts=True), warp.evaluate_grid(model, grid, parts=True)
+    for k in pa:
+        np.testing.assert_allclose(pa[k], pb[k], rtol=0, atol=1e-6, err_msg=k)
 
 
 def test_no_platform_is_backend_unavailable(monkeypatch):

@@ -23,6 +23,8 @@ from ..grid import GridSpec, check_output_fits, default_max_memory
 from ..model import Model, Sheet, Stack
 from ..progress import NullProgress, Progress
 from ..reference.consensus import check_consensus
+from ..reference.psps import check_tau
+from ..reference.transition import check_order
 
 PART_NAMES = ("side", "front", "top", "x", "y", "z", "field")
 
@@ -50,7 +52,6 @@ class Backend(abc.ABC):
 
     def __init__(self, device: str | None = None):
         self.device = device or "cpu"
-        self._prepared: dict[int, tuple[Model, object]] = {}
 
     @property
     def label(self) -> str:
@@ -89,16 +90,7 @@ class Backend(abc.ABC):
 
     # -- model level --------------------------------------------------------
     def prepare(self, model: Model):
-        """Backend data for a model, built once and cached by identity."""
-        key = id(model)
-        hit = self._prepared.get(key)
-        if hit is not None and hit[0] is model:
-            return hit[1]
-        data = self._prepare(model)
-        self._prepared = {key: (model, data)}  # keep one model: bounded memory
-        return data
-
-    def _prepare(self, model: Model):
+        """Backend data for a model (the NumPy reference needs none)."""
         return model
 
     @abc.abstractmethod
@@ -170,15 +162,44 @@ class Backend(abc.ABC):
         return out
 
 
-class KernelCSG:
-    """CSG entry points of a kernel backend, all through one ``_csg(op, a, *arrays)``.
+class KernelBackend(Backend):
+    """The host side every float32 kernel backend shares (Warp, OpenCL).
 
-    ``op``: 0 = S_abs(d), 1 = softMin(A, B), 2 = softMax(A, B),
-    3 = softMedian(A, B, C); the kernels use the same codes.
+    All host-side planning is `neusoga_warp.backends.plan`; a subclass only
+    uploads the planner's arrays and launches its kernels, through:
+
+    ``_upload_sheets(table)``, ``_pairs(w, K, m0, spacing, h, n)``,
+    ``_sheet_points(sheets, uv)``, ``_stack_points(sheets, stacks, axis, pts)``,
+    ``_model_points(mp, dev, q, mode, parts, eps)``,
+    ``_block(mp, dev, block_plan, mode, parts, eps)``, ``_max_block_voxels(grid, parts)``
+    and ``_csg(op, a, *arrays)`` (op 0 = S_abs, 1 = softMin, 2 = softMax,
+    3 = softMedian, the kernels' codes).
+
+    The prepared model is cached under a content digest (`plan.digest`), so
+    a model edited in place is planned again; ``eps`` is read from the live
+    model at every launch.
     """
 
-    def _csg(self, op: int, a: float, *arrays): ...
+    def __init__(self, device: str | None = None):
+        super().__init__(device)
+        self._prepared: dict[str, tuple] = {}
 
+    def prepare(self, model: Model):
+        """(ModelPlan, device data), built once per model content."""
+        from .plan import digest, plan_model
+
+        key = digest(model)
+        hit = self._prepared.get(key)
+        if hit is None:
+            mp = plan_model(model)
+            hit = (mp, self._upload_model(mp))
+            self._prepared = {key: hit}  # keep one model: bounded memory
+        return hit
+
+    def _upload_model(self, mp):
+        return self._upload_sheets(mp.sheets)
+
+    # -- primitives ------------------------------------------------------------
     def s_abs(self, d, a):
         return self._csg(0, a, d)
 
@@ -190,3 +211,56 @@ class KernelCSG:
 
     def soft_median(self, A, B, C, a):
         return self._csg(3, a, A, B, C)
+
+    def sheet_field(self, sheet: Sheet, uv, *, delta: float, n: int) -> np.ndarray:
+        from .plan import pack_sheets
+
+        n = check_order(n)
+        if not delta > 0:
+            raise NeusogaError(f"delta must be > 0, got {delta}")
+        table = pack_sheets([sheet], delta, n)
+        return self._sheet_points(self._upload_sheets(table), _f32(uv).reshape(-1, 2))
+
+    def stack_field(self, stack: Stack, points, *, delta: float, n: int, tau: float) -> np.ndarray:
+        from .plan import plan_stack
+
+        n, tau = check_order(n), check_tau(tau)
+        if not delta > 0:
+            raise NeusogaError(f"delta must be > 0, got {delta}")
+        table, stacks = plan_stack(stack, delta=delta, n=n, tau=tau)
+        pts = _f32(points).reshape(-1, 3)
+        return self._stack_points(self._upload_sheets(table), stacks, stack.axis, pts)
+
+    def psps_support(self, stack: Stack, w, *, n: int, tau: float) -> np.ndarray:
+        from .plan import stack_params, support_from_pairs
+
+        n, tau = check_order(n), check_tau(tau)
+        K, m0, spacing, h = stack_params(stack, tau)
+        k, wt = self._pairs(_f32(w).reshape(-1), K, m0, spacing, h, n)
+        return support_from_pairs(k, wt)
+
+    # -- model level -------------------------------------------------------------
+    def _points(self, prepared, model: Model, q, mode, parts):
+        mp, dev = prepared
+        eps = float(model.params.eps)
+        return self._model_points(mp, dev, _f32(q).reshape(-1, 3), mode, parts, eps)
+
+    def _grid_block(self, prepared, model: Model, grid: GridSpec, mode, parts):
+        from .plan import plan_block, sub_slabs
+
+        mp, dev = prepared
+        eps = float(model.params.eps)
+        need_stacks = parts or mode != "hull"
+        blocks = [
+            self._block(mp, dev, plan_block(mp, g, need_stacks, self._pairs), mode, parts, eps)
+            for g in sub_slabs(grid, self._max_block_voxels(grid, parts))
+        ]
+        if len(blocks) == 1:
+            return blocks[0]
+        if parts:
+            return {k: np.concatenate([b[k] for b in blocks]) for k in PART_NAMES}
+        return np.concatenate(blocks)
+
+
+def _f32(x) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x, dtype=np.float64), dtype=np.float32)

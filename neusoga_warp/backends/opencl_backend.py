@@ -47,24 +47,17 @@ import os
 import threading
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from ..model import Model, Sheet, Stack
-from ..packed import DEFAULT_BIN_LO, PackedModel, pack_model, pack_sheets
-from ..reference.consensus import CONSENSUS_CODES
-from ..reference.psps import PLANE_AXES, check_tau
-from ..reference.transition import check_order
-from .base import Backend, KernelCSG
+from .base import KernelBackend
+from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, opencl_source_prelude, plane_axes
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
 BASE_OPTIONS = ("-cl-std=CL1.2",)
 KERNEL_FILE = "neusoga.cl"
-#: u-bins of the sheets packed for primitive calls (pack_model's default)
-PRIMITIVE_NBINS = 128
 #: points per launch of the per-point kernels (bounds device memory)
 POINT_CHUNK = 1 << 20
 #: work-group size along the contiguous axis of the grid kernels; None: the
@@ -113,18 +106,19 @@ def _devices(cl, plat):
         return []
 
 
-def kernel_source() -> str:
-    """The OpenCL C source: package data of ``neusoga_warp.kernels``, else the repo's kernels/."""
+def kernel_file_text() -> str:
+    """``neusoga.cl`` as shipped in the ``neusoga_warp.kernels`` package."""
     try:
         return resources.files("neusoga_warp.kernels").joinpath(KERNEL_FILE).read_text()
-    except (ModuleNotFoundError, FileNotFoundError, OSError):
-        path = Path(__file__).resolve().parents[2] / "kernels" / KERNEL_FILE
-        try:
-            return path.read_text()
-        except OSError:
-            raise BackendUnavailable(
-                f"OpenCL kernel source {KERNEL_FILE} not found in neusoga_warp.kernels or {path}"
-            ) from None
+    except (ModuleNotFoundError, FileNotFoundError, OSError) as exc:
+        raise BackendUnavailable(
+            f"OpenCL kernel source {KERNEL_FILE} not found in neusoga_warp.kernels ({exc})"
+        ) from None
+
+
+def kernel_source() -> str:
+    """The program text: the planner's H table (`plan.opencl_source_prelude`), then neusoga.cl."""
+    return opencl_source_prelude() + kernel_file_text()
 
 
 def _type_name(cl, dev) -> str:
@@ -249,45 +243,6 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
         return prg
 
 
-@dataclass
-class _Sheets:
-    """Device copies of packed sheet arrays (one model or one primitive call)."""
-
-    bufs: tuple  # edges, edge_nrm, bin_start, bin_edges
-    nbins: int
-    bin_lo: float
-    bin_width: float
-    edge_counts: np.ndarray  # (S,) edges per sheet (0 = empty sheet)
-
-    def args(self):
-        return (
-            *self.bufs,
-            np.int32(self.nbins),
-            np.float32(self.bin_lo),
-            np.float32(self.bin_width),
-        )
-
-
-@dataclass
-class _Prepared:
-    packed: PackedModel
-    sheets: _Sheets
-    stack_i: object
-    stack_f: object
-
-
-def edge_normals(edges: np.ndarray) -> np.ndarray:
-    """(E, 2) float32 (|dx|, sign(dx) dy) / |p1 - p0| of float32 edges, computed in float64."""
-    e = np.asarray(edges, dtype=np.float64).reshape(-1, 4)
-    dx = e[:, 2] - e[:, 0]
-    dy = e[:, 3] - e[:, 1]
-    ln = np.hypot(dx, dy)
-    ln = np.where(ln > 0, ln, 1.0)
-    return np.ascontiguousarray(
-        np.stack([np.abs(dx) / ln, np.sign(dx) * dy / ln], axis=1), dtype=np.float32
-    )
-
-
 def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
     """An uninitialized C-order array whose data starts on an ``align``-byte boundary.
 
@@ -302,7 +257,16 @@ def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
     return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
 
 
-class OpenCLBackend(KernelCSG, Backend):
+@dataclass
+class _Sheets:
+    """Uploaded `plan.SheetTable`: the kernels' SHEET_ARGS, 1 / delta and n."""
+
+    args: tuple
+    inv_delta: np.float32
+    n: np.int32
+
+
+class OpenCLBackend(KernelBackend):
     """NeuSOGA fields on an OpenCL device (float32)."""
 
     name = "opencl"
@@ -388,24 +352,22 @@ class OpenCLBackend(KernelCSG, Backend):
             self.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=host
         )
 
-    def _out(self, nbytes: int):
-        cl = self._cl
+    def _check_alloc(self, nbytes: int):
         if nbytes > self.max_alloc:
             raise NeusogaError(
                 f"OpenCL buffer of {nbytes >> 20} MiB exceeds the device limit "
                 f"({self.max_alloc >> 20} MiB)"
             )
-        return cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
+
+    def _out(self, nbytes: int):
+        self._check_alloc(nbytes)
+        return self._cl.Buffer(self.ctx, self._cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
     def _host_out(self, shape):
         """A host array and a device buffer over it (USE_HOST_PTR: zero-copy on CPU devices)."""
         cl = self._cl
         host = aligned_empty(shape)
-        if host.nbytes > self.max_alloc:
-            raise NeusogaError(
-                f"OpenCL buffer of {host.nbytes >> 20} MiB exceeds the device limit "
-                f"({self.max_alloc >> 20} MiB)"
-            )
+        self._check_alloc(host.nbytes)
         if host.size == 0:
             return host, self._out(4)
         return host, cl.Buffer(
@@ -433,74 +395,89 @@ class OpenCLBackend(KernelCSG, Backend):
     def _run(self, name, gsize, *args, lsize=None):
         self._kernel(name)(self.queue, gsize, lsize, *args)
 
-    def _sheets(self, edges, ses, bin_start, bin_edges, nbins, bin_lo, width) -> _Sheets:
-        bufs = (
-            self._buf(np.asarray(edges, np.float32).reshape(-1, 4)),
-            self._buf(edge_normals(edges)),
-            self._buf(np.asarray(bin_start, np.int32)),
-            self._buf(np.asarray(bin_edges, np.int32)),
-        )
-        return _Sheets(bufs, int(nbins), float(bin_lo), float(width), np.diff(ses))
-
-    def _pack_sheets(self, sheets, delta) -> _Sheets:
-        """Pack sheets of a primitive call exactly as `pack_model` packs a model's."""
-        edges, ses, bs, be, width = pack_sheets(list(sheets), delta, nbins=PRIMITIVE_NBINS)
-        return self._sheets(edges, ses, bs, be, PRIMITIVE_NBINS, DEFAULT_BIN_LO, width)
+    def _elementwise(self, name, count, *args) -> np.ndarray:
+        """A per-item kernel writing one float32 output of ``count``; the host copy."""
+        out = self._out(4 * count)
+        if count:
+            self._run(name, (count,), *args, out)
+        return self._read(out, (count,))
 
     @staticmethod
     def _f32(x):
         return np.ascontiguousarray(np.asarray(x, dtype=np.float64), dtype=np.float32)
 
-    def _elementwise(self, name, count, *args):
-        out = self._out(4 * count)
-        for_args = (*args, out)
-        if count:
-            self._run(name, (count,), *for_args)
-        return out
+    # -- uploads ---------------------------------------------------------------
+    def _upload_sheets(self, t: SheetTable) -> _Sheets:
+        args = (
+            self._buf(t.edges),
+            self._buf(t.edge_nrm),
+            self._buf(t.bin_start),
+            self._buf(t.bin_edges),
+            np.int32(t.nbins),
+            np.float32(t.bin_lo),
+            np.float32(t.bin_width),
+        )
+        return _Sheets(args, np.float32(t.inv_delta), np.int32(t.n))
+
+    def _stack_bufs(self, st: StackTable):
+        stack_i = np.concatenate([st.first, st.count]).astype(np.int32)
+        stack_f = np.concatenate([st.m0, st.spacing, st.h]).astype(np.float32)
+        return self._buf(stack_i), self._buf(stack_f)
+
+    def _upload_model(self, mp: ModelPlan):
+        return self._upload_sheets(mp.sheets), *self._stack_bufs(mp.stacks)
 
     # -- primitives ----------------------------------------------------------
     def transition(self, s, n):
+        from ..reference.transition import check_order
+
         n = check_order(n)
         s = self._f32(s)
         out = self._elementwise(
             "k_transition", s.size, self._buf(s.ravel()), np.int32(s.size), np.int32(n)
         )
-        return self._read(out, s.shape)
+        return out.reshape(s.shape)
 
     def _csg(self, op, a, *arrays):
         arrs = np.broadcast_arrays(*[np.asarray(x, np.float64) for x in arrays])
-        shape = arrs[0].shape
         flat = [self._f32(x).ravel() for x in arrs]
-        while len(flat) < 3:
-            flat.append(flat[0])
+        flat += [flat[0]] * (3 - len(flat))
         count = flat[0].size
-        out = self._elementwise(
-            "k_csg",
-            count,
-            *(self._buf(f) for f in flat),
-            np.int32(count),
-            np.float32(a),
-            np.int32(op),
-        )
-        return self._read(out, shape)
+        bufs = [self._buf(f) for f in flat]
+        out = self._elementwise("k_csg", count, *bufs, np.int32(count), np.float32(a), np.int32(op))
+        return out.reshape(arrs[0].shape)
 
-    def sheet_field(self, sheet: Sheet, uv, *, delta, n):
-        n = check_order(n)
-        if not delta > 0:
-            raise NeusogaError(f"delta must be > 0, got {delta}")
-        uv = self._f32(uv).reshape(-1, 2)
-        sh = self._pack_sheets([sheet], delta)
-        out = self._elementwise(
+    def _sheet_points(self, sh: _Sheets, uv):
+        n_pts = len(uv)
+        return self._elementwise(
             "k_sheet_points",
-            len(uv),
-            *sh.args(),
+            n_pts,
+            *sh.args,
             np.int32(0),
             self._buf(uv),
-            np.int32(len(uv)),
-            np.float32(1.0 / delta),
-            np.int32(n),
+            np.int32(n_pts),
+            sh.inv_delta,
+            sh.n,
         )
-        return self._read(out, (len(uv),))
+
+    def _stack_points(self, sh: _Sheets, st: StackTable, axis, pts):
+        a = int(axis)
+        n_pts = len(pts)
+        return self._elementwise(
+            "k_stack_points",
+            n_pts,
+            *sh.args,
+            np.int32(st.first[a]),
+            np.int32(st.count[a]),
+            np.float32(st.m0[a]),
+            np.float32(st.spacing[a]),
+            np.float32(st.h[a]),
+            np.int32(a),
+            self._buf(pts),
+            np.int32(n_pts),
+            sh.inv_delta,
+            sh.n,
+        )
 
     def _pairs(self, w, K, m0, spacing, h, n):
         """(k, (B_k, B_{k+1})) at each w, on the device."""
@@ -521,82 +498,31 @@ class OpenCLBackend(KernelCSG, Backend):
                 ok,
                 ow,
             )
-        return self._read(ok, (cnt,), np.int32), self._read(ow, (cnt, 2))
-
-    def psps_support(self, stack: Stack, w, *, n, tau):
-        n, tau = check_order(n), check_tau(tau)
-        K = len(stack.sheets)
-        k, wt = self._pairs(w, K, stack.first_knot, stack.spacing, tau * stack.spacing / 2, n)
-        idx = np.stack([k, k + 1], axis=1).astype(np.int32)
-        nz = wt > 0.0
-        out = np.full(idx.shape, -1, dtype=np.int32)
-        first = np.where(nz[:, 0], idx[:, 0], np.where(nz[:, 1], idx[:, 1], -1))
-        second = np.where(nz[:, 0] & nz[:, 1], idx[:, 1], -1)
-        out[:, 0], out[:, 1] = first, second
-        return out
-
-    def stack_field(self, stack: Stack, points, *, delta, n, tau):
-        n, tau = check_order(n), check_tau(tau)
-        pts = self._f32(points).reshape(-1, 3)
-        sh = self._pack_sheets(stack.sheets, delta)
-        K = len(stack.sheets)
-        out = self._elementwise(
-            "k_stack_points",
-            len(pts),
-            *sh.args(),
-            np.int32(0),
-            np.int32(K),
-            np.float32(stack.first_knot),
-            np.float32(stack.spacing),
-            np.float32(tau * stack.spacing / 2),
-            np.int32(stack.axis),
-            self._buf(pts),
-            np.int32(len(pts)),
-            np.float32(1.0 / delta),
-            np.int32(n),
-        )
-        return self._read(out, (len(pts),))
+        return self._read(ok, (cnt,), np.int32).astype(np.int64), self._read(ow, (cnt, 2))
 
     # -- model level ----------------------------------------------------------
-    def _prepare(self, model: Model) -> _Prepared:
-        pk = pack_model(model)
-        sheets = self._sheets(
-            pk.edges,
-            pk.sheet_edge_start,
-            pk.bin_start,
-            pk.bin_edges,
-            pk.nbins,
-            pk.bin_lo,
-            pk.bin_width,
-        )
-        stack_i = np.concatenate([pk.stack_first, pk.stack_count]).astype(np.int32)
-        stack_f = np.concatenate([pk.stack_m0, pk.stack_spacing, pk.stack_h]).astype(np.float32)
-        return _Prepared(pk, sheets, self._buf(stack_i), self._buf(stack_f))
-
-    def _points(self, prepared: _Prepared, model: Model, q, mode, parts):
-        pk = prepared.packed
-        q32 = self._f32(q).reshape(-1, 3)
-        total = len(q32)
+    def _model_points(self, mp, dev, q, mode, parts, eps):
+        sh, stack_i, stack_f = dev
+        total = len(q)
         field = np.empty(total, np.float32)
         extra = np.empty((6, total), np.float32) if parts else None
+        kname = f"k_model_points_{mode}" + ("_parts" if parts else "")
         for c0 in range(0, total, POINT_CHUNK):
-            c = q32[c0 : c0 + POINT_CHUNK]
+            c = q[c0 : c0 + POINT_CHUNK]
             cnt = len(c)
             out = self._out(4 * cnt)
             outp = self._out(4 * 6 * cnt if parts else 4)
             self._run(
-                "k_model_points",
+                kname,
                 (cnt,),
-                *prepared.sheets.args(),
-                prepared.stack_i,
-                prepared.stack_f,
+                *sh.args,
+                stack_i,
+                stack_f,
                 self._buf(c),
                 np.int32(cnt),
-                np.float32(1.0 / pk.delta),
-                np.int32(pk.n),
-                np.float32(pk.eps),
-                np.int32(CONSENSUS_CODES[mode]),
-                np.int32(bool(parts)),
+                sh.inv_delta,
+                sh.n,
+                np.float32(eps),
                 out,
                 outp,
             )
@@ -609,25 +535,9 @@ class OpenCLBackend(KernelCSG, Backend):
         d["field"] = field
         return d
 
-    def _grid_rows(self, grid: GridSpec, parts: bool) -> int:
-        """x rows per device block so that no buffer exceeds CL_DEVICE_MAX_MEM_ALLOC_SIZE."""
-        nx, ny, nz = grid.shape
-        per_row = 4 * ny * nz * (6 if parts else 1)
-        return int(max(1, min(nx, self.max_alloc // max(per_row, 1))))
-
-    def _grid_block(self, prepared: _Prepared, model: Model, grid: GridSpec, mode, parts):
-        rows = self._grid_rows(grid, parts)
-        if rows >= grid.shape[0]:
-            return self._grid_device_block(prepared, grid, mode, parts)
-        blocks = [
-            self._grid_device_block(
-                prepared, grid.slab(i, min(i + rows, grid.shape[0])), mode, parts
-            )
-            for i in range(0, grid.shape[0], rows)
-        ]
-        if parts:
-            return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-        return np.concatenate(blocks)
+    def _max_block_voxels(self, grid: GridSpec, parts: bool) -> int:
+        """No buffer may exceed CL_DEVICE_MAX_MEM_ALLOC_SIZE (parts: six volumes in one)."""
+        return self.max_alloc // (4 * (6 if parts else 1))
 
     def _lsize(self, gsize, vec: bool):
         L = self.grid_local_size
@@ -637,60 +547,36 @@ class OpenCLBackend(KernelCSG, Backend):
             return gsize, None
         return (-(-gsize[0] // L) * L, *gsize[1:]), (L,) + (1,) * (len(gsize) - 1)
 
-    def _grid_device_block(self, prepared: _Prepared, grid: GridSpec, mode, parts):
-        pk = prepared.packed
-        sh = prepared.sheets
-        nx, ny, nz = grid.shape
-        coords = [self._f32(grid.axis_coords(a)) for a in range(3)]
-        cbufs = [self._buf(c) for c in coords]
-        need_vols = parts or mode != "hull"
+    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
+        sh = dev[0]
+        nx, ny, nz = bp.grid.shape
+        cbufs = [self._buf(c) for c in bp.coords]
         planes, slots, wts = [], [], []
-        for a in range(3):
-            ua, va = PLANE_AXES[a]
-            ids = [int(pk.view_sheet[a])]
-            slot = np.full((grid.shape[a], 2), -1, np.int32)
-            wt = np.zeros((grid.shape[a], 2), np.float32)
-            if need_vols:
-                K = int(pk.stack_count[a])
-                first = int(pk.stack_first[a])
-                k, wt = self._pairs(
-                    coords[a], K, pk.stack_m0[a], pk.stack_spacing[a], pk.stack_h[a], pk.n
-                )
-                where = {}
-                for j in range(2):
-                    i = k + j  # PSPS index 0..K+1; sheets are 1..K
-                    gid = first + i - 1
-                    ok = (wt[:, j] > 0) & (i >= 1) & (i <= K)
-                    ok[ok] &= sh.edge_counts[gid[ok]] > 0
-                    for r in np.flatnonzero(ok):
-                        g = int(gid[r])
-                        if g not in where:
-                            where[g] = len(ids)
-                            ids.append(g)
-                        slot[r, j] = where[g]
-            nu, nv = grid.shape[ua], grid.shape[va]
-            plane = self._out(4 * len(ids) * nu * nv)
+        for a, ap in enumerate(bp.axes):
+            ua, va = plane_axes(a)
+            nu, nv = bp.grid.shape[ua], bp.grid.shape[va]
+            plane = self._out(4 * len(ap.slot_sheet) * nu * nv)
             vec = self.vectorize and nv % 8 == 0
-            gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ids)), vec)
+            gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ap.slot_sheet)), vec)
             self._run(
                 "k_sheet_plane8" if vec else "k_sheet_plane",
                 gs,
-                *sh.args(),
-                self._buf(np.asarray(ids, np.int32)),
+                *sh.args,
+                self._buf(ap.slot_sheet),
                 cbufs[ua],
                 np.int32(nu),
                 cbufs[va],
                 np.int32(nv),
-                np.float32(1.0 / pk.delta),
-                np.int32(pk.n),
+                sh.inv_delta,
+                sh.n,
                 plane,
                 lsize=ls,
             )
             planes.append(plane)
-            slots.append(self._buf(slot))
-            wts.append(self._buf(np.ascontiguousarray(wt, np.float32)))
-        field, out = self._host_out(grid.shape)
-        extra, outp = self._host_out((6, *grid.shape)) if parts else (None, self._out(4))
+            slots.append(self._buf(ap.slot))
+            wts.append(self._buf(ap.weight))
+        field, out = self._host_out(bp.grid.shape)
+        extra, outp = self._host_out((6, *bp.grid.shape)) if parts else (None, self._out(4))
         vec = self.vectorize and nz % 8 == 0
         gs, ls = self._lsize((nz // 8 if vec else nz, ny, nx), vec)
         kname = ("k_grid_voxels8_" if vec else "k_grid_voxels_") + mode
@@ -704,7 +590,7 @@ class OpenCLBackend(KernelCSG, Backend):
             np.int32(nx),
             np.int32(ny),
             np.int32(nz),
-            np.float32(pk.eps),
+            np.float32(eps),
             out,
             outp,
             lsize=ls,

@@ -5,7 +5,8 @@ Warp is imported and initialised only when a `WarpBackend` is constructed (or
 
 * Devices: ``"cpu"``, ``"cuda"``, ``"cuda:N"``, ``"auto"`` (CUDA if present,
   else the CPU; the choice and why are in ``auto_reason``).
-* The model is packed once (`neusoga_warp.packed.pack_model`) and uploaded.
+* The host side is `neusoga_warp.backends.plan` (shared with OpenCL); this
+  module uploads the planner's arrays and launches the kernels.
 * Arbitrary points: one fused per-point kernel.
 * Regular grids (``grid_path="separable"``, the default): each needed sheet is
   evaluated once per (u, v) column of the block into a plane, the PSPS
@@ -31,18 +32,14 @@ import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from ..model import Model, Sheet, Stack
-from ..packed import PackedModel, pack_model, pack_sheets
 from ..reference.consensus import CONSENSUS_CODES
-from ..reference.psps import check_tau
-from ..reference.transition import check_order
-from .base import PART_NAMES, Backend, KernelCSG
+from .base import PART_NAMES, KernelBackend
+from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, plane_axes
 
 log = logging.getLogger("neusoga_warp")
 
@@ -193,18 +190,7 @@ def _thread_count(threads: int | None) -> int:
     return int(threads)
 
 
-@dataclass
-class _Prepared:
-    """One model on the device: packed arrays, the kernel structs, host-side stack data."""
-
-    packed: PackedModel
-    sheets: object  # warp_field.SheetSet
-    stacks: object  # warp_field.StackSet
-    nonempty: np.ndarray  # (S,) bool: sheet has edges
-    keep: list = field(default_factory=list)  # device arrays kept alive
-
-
-class WarpBackend(KernelCSG, Backend):
+class WarpBackend(KernelBackend):
     """Float32 Warp kernels; ``device`` is ``cpu``, ``cuda``, ``cuda:N`` or ``auto``.
 
     Parameters
@@ -333,286 +319,150 @@ class WarpBackend(KernelCSG, Backend):
             f.result()
 
     def _to_device(self, a: np.ndarray, dtype=None):
-        """Upload a contiguous array (aliased on the CPU, copied to CUDA)."""
+        """Upload a contiguous array (aliased on the CPU, copied to CUDA); never empty."""
         wp = self._wp
         a = np.ascontiguousarray(a)
+        if a.size == 0:  # never read; Warp wants a real buffer
+            a = np.zeros((1, *a.shape[1:]), dtype=a.dtype)
         if self._dev.is_cpu:
             return wp.array(a, dtype=dtype, device=self._dev, copy=False)
         return wp.array(a, dtype=dtype, device=self._dev)
-
-    def _f32(self, x) -> tuple[object, tuple]:
-        a = np.ascontiguousarray(np.asarray(x, dtype=np.float32))
-        return self._to_device(a.reshape(-1), self._wp.float32), a.shape
 
     def _out(self, shape):
         """(host array, device array) for a float32 output (same memory on the CPU)."""
         wp = self._wp
         if self._dev.is_cpu:
             host = np.empty(shape, dtype=np.float32)
-            return host, wp.array(
-                host.reshape(-1) if len(shape) == 1 else host,
-                dtype=wp.float32,
-                device=self._dev,
-                copy=False,
-            )
+            return host, wp.array(host, dtype=wp.float32, device=self._dev, copy=False)
         return None, wp.empty(shape, dtype=wp.float32, device=self._dev)
 
     @staticmethod
     def _host(host, dev_arr):
         return host if host is not None else dev_arr.numpy()
 
-    # -- packing ------------------------------------------------------------
-    def _sheet_set(self, edges, bin_start, bin_edges, nbins, bin_lo, bin_width, delta, n, keep):
-        wf = self.kernels
+    def _run(self, kernel, total: int, inputs_at, shape, cost: int = 1) -> np.ndarray:
+        """Launch a kernel writing one float32 output of ``shape``; the host copy."""
+        host, out = self._out(shape)
+        self._launch(kernel, total, inputs_at, [out], cost=cost)
+        return self._host(host, out)
+
+    # -- uploads -------------------------------------------------------------
+    def _upload_sheets(self, table: SheetTable):
         wp = self._wp
-        edges = np.asarray(edges, np.float32).reshape(-1, 4)
-        e64 = edges.astype(np.float64)
-        dx = e64[:, 2] - e64[:, 0]
-        dy = e64[:, 3] - e64[:, 1]
-        length = np.sqrt(dx * dx + dy * dy)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(dx != 0.0, np.sign(dx) / (length * float(delta)), 0.0)
-        if len(edges) == 0:  # never read (every bin is empty); Warp wants a real buffer
-            edges = np.zeros((1, 4), np.float32)
-            scale = np.zeros(1)
-        be = np.asarray(bin_edges, np.int32)
-        if len(be) == 0:
-            be = np.zeros(1, np.int32)
-        ss = wf.SheetSet()
-        arrs = [
-            self._to_device(edges, wp.vec4),
-            self._to_device(scale.astype(np.float32), wp.float32),
-            self._to_device(np.asarray(bin_start, np.int32), wp.int32),
-            self._to_device(be, wp.int32),
-        ]
-        ss.edges, ss.edge_scale, ss.bin_start, ss.bin_edges = arrs
-        keep.extend(arrs)
-        ss.nbins = int(nbins)
-        ss.bin_lo = float(bin_lo)
-        ss.bin_width = float(bin_width)
-        ss.inv_delta = float(np.float32(1.0 / float(delta)))
-        ss.n = int(n)
+        ss = self.kernels.SheetSet()
+        ss.edges = self._to_device(table.edges, wp.vec4)
+        ss.edge_nrm = self._to_device(table.edge_nrm, wp.vec2)
+        ss.bin_start = self._to_device(table.bin_start, wp.int32)
+        ss.bin_edges = self._to_device(table.bin_edges, wp.int32)
+        ss.nbins = table.nbins
+        ss.bin_lo = table.bin_lo
+        ss.bin_width = table.bin_width
+        ss.inv_delta = table.inv_delta
+        ss.n = table.n
         return ss
 
-    def _stack_set(self, first, count, m0, spacing, h):
-        wf, wp = self.kernels, self._wp
-        st = wf.StackSet()
-        st.first = wp.vec3i(*[int(x) for x in first])
-        st.count = wp.vec3i(*[int(x) for x in count])
-        st.m0 = wp.vec3(*[float(np.float32(x)) for x in m0])
-        st.spacing = wp.vec3(*[float(np.float32(x)) for x in spacing])
-        st.h = wp.vec3(*[float(np.float32(x)) for x in h])
-        return st
+    def _stack_set(self, st: StackTable):
+        wp = self._wp
+        s = self.kernels.StackSet()
+        s.first = wp.vec3i(*[int(x) for x in st.first])
+        s.count = wp.vec3i(*[int(x) for x in st.count])
+        s.m0 = wp.vec3(*[float(x) for x in st.m0])
+        s.spacing = wp.vec3(*[float(x) for x in st.spacing])
+        s.h = wp.vec3(*[float(x) for x in st.h])
+        return s
 
-    def _prepare(self, model: Model) -> _Prepared:
-        pk = pack_model(model)
-        keep: list = []
-        ss = self._sheet_set(
-            pk.edges,
-            pk.bin_start,
-            pk.bin_edges,
-            pk.nbins,
-            pk.bin_lo,
-            pk.bin_width,
-            pk.delta,
-            pk.n,
-            keep,
-        )
-        st = self._stack_set(
-            pk.stack_first, pk.stack_count, pk.stack_m0, pk.stack_spacing, pk.stack_h
-        )
-        nonempty = np.diff(pk.sheet_edge_start) > 0
-        return _Prepared(pk, ss, st, nonempty, keep)
-
-    def _single_stack(self, stack: Stack, delta: float, n: int, tau: float, keep: list):
-        edges, _ses, bs, be, width = pack_sheets(stack.sheets, delta)
-        from ..packed import DEFAULT_BIN_LO
-
-        nbins = (len(bs) - 1) // max(len(stack.sheets), 1)
-        ss = self._sheet_set(edges, bs, be, nbins, DEFAULT_BIN_LO, width, delta, n, keep)
-        first, count, m0, spacing, h = [0] * 3, [1] * 3, [0.0] * 3, [1.0] * 3, [0.5] * 3
-        a = stack.axis
-        count[a] = len(stack.sheets)
-        m0[a] = stack.first_knot
-        spacing[a] = stack.spacing
-        h[a] = tau * stack.spacing / 2.0
-        return ss, self._stack_set(first, count, m0, spacing, h)
+    def _upload_model(self, mp: ModelPlan):
+        return self._upload_sheets(mp.sheets), self._stack_set(mp.stacks)
 
     # -- primitives ---------------------------------------------------------
     def transition(self, s, n):
+        from ..reference.transition import check_order
+
         n = check_order(n)
-        s_d, shape = self._f32(s)
-        host, out = self._out((int(np.prod(shape, dtype=np.int64)),))
-        self._launch(self.kernels.transition_kernel, out.shape[0], lambda o: [s_d, n, o], [out])
-        return self._host(host, out).reshape(shape)
+        s32 = np.ascontiguousarray(s, dtype=np.float32)
+        s_d = self._to_device(s32.reshape(-1), self._wp.float32)
+        k = self.kernels.transition_kernel
+        return self._run(k, s32.size, lambda o: [s_d, n, o], (s32.size,)).reshape(s32.shape)
 
     def _csg(self, op, a, *arrays):
         arrays = np.broadcast_arrays(*[np.asarray(x, np.float64) for x in arrays])
         shape = arrays[0].shape
-        devs = [self._f32(x)[0] for x in arrays]
-        while len(devs) < 3:
-            devs.append(devs[0])
-        host, out = self._out((int(np.prod(shape, dtype=np.int64)),))
-        self._launch(
-            self.kernels.csg_kernel,
-            out.shape[0],
-            lambda o: [op, devs[0], devs[1], devs[2], float(a), o],
-            [out],
-        )
-        return self._host(host, out).reshape(shape)
+        devs = [
+            self._to_device(np.ascontiguousarray(x, np.float32).reshape(-1), self._wp.float32)
+            for x in arrays
+        ]
+        devs += [devs[0]] * (3 - len(devs))
+        size = int(np.prod(shape, dtype=np.int64))
+        k = self.kernels.csg_kernel
+        return self._run(k, size, lambda o: [op, *devs, float(a), o], (size,)).reshape(shape)
 
-    def sheet_field(self, sheet: Sheet, uv, *, delta, n):
-        n = check_order(n)
-        if not delta > 0:
-            raise NeusogaError(f"delta must be > 0, got {delta}")
-        uv = np.asarray(uv, np.float32).reshape(-1, 2)
-        keep: list = []
-        edges, _ses, bs, be, width = pack_sheets([sheet], delta)
-        from ..packed import DEFAULT_BIN_LO
-
-        ss = self._sheet_set(edges, bs, be, len(bs) - 1, DEFAULT_BIN_LO, width, delta, n, keep)
+    def _sheet_points(self, ss, uv):
         uv_d = self._to_device(uv, self._wp.vec2)
-        host, out = self._out((len(uv),))
-        self._launch(self.kernels.sheet_points_kernel, len(uv), lambda o: [ss, 0, uv_d, o], [out])
-        return self._host(host, out)
+        k = self.kernels.sheet_points_kernel
+        return self._run(k, len(uv), lambda o: [ss, 0, uv_d, o], (len(uv),))
 
-    def stack_field(self, stack: Stack, points, *, delta, n, tau):
-        n = check_order(n)
-        check_tau(tau)
-        pts = np.asarray(points, np.float32).reshape(-1, 3)
-        keep: list = []
-        ss, st = self._single_stack(stack, delta, n, tau, keep)
+    def _stack_points(self, ss, st: StackTable, axis, pts):
         p_d = self._to_device(pts, self._wp.vec3)
-        host, out = self._out((len(pts),))
-        self._launch(
-            self.kernels.stack_points_kernel,
-            len(pts),
-            lambda o: [ss, st, stack.axis, p_d, o],
-            [out],
-        )
-        return self._host(host, out)
+        stacks = self._stack_set(st)
+        k = self.kernels.stack_points_kernel
+        return self._run(k, len(pts), lambda o: [ss, stacks, axis, p_d, o], (len(pts),))
 
-    def psps_support(self, stack: Stack, w, *, n, tau):
-        n = check_order(n)
-        check_tau(tau)
+    def _pairs(self, w, K, m0, spacing, h, n):
         wp = self._wp
-        w_d, _ = self._f32(w)
-        p = w_d.shape[0]
-        out = wp.empty(p, dtype=wp.vec2i, device=self._dev)
-        m0, spacing, h = (
-            float(np.float32(x))
-            for x in (stack.first_knot, stack.spacing, tau * stack.spacing / 2.0)
-        )
-        K = len(stack.sheets)
+        w_d = self._to_device(np.ascontiguousarray(w, np.float32), wp.float32)
+        cnt = len(w)
+        knot = wp.empty(max(cnt, 1), dtype=wp.int32, device=self._dev)
+        weights = wp.empty(max(cnt, 1), dtype=wp.vec2, device=self._dev)
         self._launch(
-            self.kernels.psps_support_kernel,
-            p,
-            lambda o: [w_d, m0, spacing, h, K, n, o],
-            [out],
+            self.kernels.psps_pairs_kernel,
+            cnt,
+            lambda o: [w_d, float(m0), float(spacing), float(h), int(K), int(n), o],
+            [knot, weights],
         )
-        return out.numpy().astype(np.int32).reshape(p, 2)
+        return knot.numpy()[:cnt].astype(np.int64), weights.numpy()[:cnt]
 
     # -- model level --------------------------------------------------------
-    def _points(self, prepared: _Prepared, model: Model, q, mode, parts):
-        wf, wp = self.kernels, self._wp
-        q32 = np.ascontiguousarray(q, dtype=np.float32).reshape(-1, 3)
-        p = len(q32)
-        q_d = self._to_device(q32, wp.vec3)
-        code = CONSENSUS_CODES[mode]
-        eps = float(model.params.eps)
-        ss, st = prepared.sheets, prepared.stacks
+    def _model_points(self, mp, dev, q, mode, parts, eps):
+        ss, st = dev
+        q_d = self._to_device(q, self._wp.vec3)
+        ks = self.kernels.MODE_KERNELS[CONSENSUS_CODES[mode]]
+        p = len(q)
         if not parts:
-            host, out = self._out((p,))
-            self._launch(wf.field_points_kernel, p, lambda o: [ss, st, q_d, o, code, eps], [out])
-            return self._host(host, out)
-        host, out = self._out((p, len(PART_NAMES)))
-        self._launch(wf.parts_points_kernel, p, lambda o: [ss, st, q_d, o, code, eps], [out])
-        res = self._host(host, out)
+            return self._run(ks["points"], p, lambda o: [ss, st, q_d, o, eps], (p,))
+        res = self._run(ks["points_parts"], p, lambda o: [ss, st, q_d, o, eps], (p, 7))
         return {k: np.ascontiguousarray(res[:, c]) for c, k in enumerate(PART_NAMES)}
 
-    def _grid_block(self, prepared: _Prepared, model: Model, grid: GridSpec, mode, parts):
-        nx, ny, nz = grid.shape
-        if nx > 1 and nx * ny * nz > MAX_BLOCK_VOXELS:
-            # keep flat kernel indices in int32: evaluate in x sub-slabs
-            rows = max(1, MAX_BLOCK_VOXELS // (ny * nz))
-            blocks = [
-                self._grid_block(prepared, model, grid.slab(i0, min(nx, i0 + rows)), mode, parts)
-                for i0 in range(0, nx, rows)
-            ]
-            if parts:
-                return {k: np.concatenate([b[k] for b in blocks]) for k in PART_NAMES}
-            return np.concatenate(blocks)
+    def _max_block_voxels(self, grid: GridSpec, parts: bool) -> int:
+        return MAX_BLOCK_VOXELS  # flat kernel indices stay int32
+
+    def _grid_block(self, prepared, model, grid: GridSpec, mode, parts):
         if self.grid_path == "direct" and not parts:
-            return self._grid_direct(prepared, model, grid, mode)
-        return self._grid_separable(prepared, model, grid, mode, parts)
+            return self._grid_direct(prepared, grid, mode, float(model.params.eps))
+        return super()._grid_block(prepared, model, grid, mode, parts)
 
-    def _grid_direct(self, prepared: _Prepared, model: Model, grid: GridSpec, mode):
-        wf = self.kernels
-        xs, ys, zs = (self._f32(grid.axis_coords(a))[0] for a in range(3))
-        code = CONSENSUS_CODES[mode]
-        eps = float(model.params.eps)
-        host, out = self._out((grid.size,))
-        ss, st = prepared.sheets, prepared.stacks
-        self._launch(
-            wf.field_grid_direct_kernel,
-            grid.size,
-            lambda o: [ss, st, xs, ys, zs, o, code, eps],
-            [out],
+    def _grid_direct(self, prepared, grid: GridSpec, mode, eps):
+        _mp, (ss, st) = prepared
+        xs, ys, zs = (
+            self._to_device(np.asarray(grid.axis_coords(a), np.float32), self._wp.float32)
+            for a in range(3)
         )
-        return self._host(host, out).reshape(grid.shape)
+        k = self.kernels.MODE_KERNELS[CONSENSUS_CODES[mode]]["grid_direct"]
+        res = self._run(k, grid.size, lambda o: [ss, st, xs, ys, zs, o, eps], (grid.size,))
+        return res.reshape(grid.shape)
 
-    def _axis_planes(self, prepared: _Prepared, axis: int, coords, need_stacks):
-        """Planes of one axis and the PSPS taps of its w samples (see `GridPlanes`).
-
-        Returns (planes, taps, weights) device arrays.
-        """
+    def _planes(self, ss, bp: BlockPlan, axis: int, coords):
+        """(planes, slots, weights) device arrays of one axis of a block plan."""
         wf, wp = self.kernels, self._wp
-        pk = prepared.packed
-        K = int(pk.stack_count[axis])
-        ua, va = (a for a in range(3) if a != axis)
-        us, vs = coords[ua], coords[va]
-        nu, nv, n_w = us.shape[0], vs.shape[0], coords[axis].shape[0]
-        plane_size = nu * nv
-        slot_sheet = [int(pk.view_sheet[axis]), -1]  # slot 0: the view, slot 1: zeros
-        taps = np.ones((n_w, 2), dtype=np.int64)  # every tap on the zero plane
-        if need_stacks:
-            knot = wp.empty(n_w, dtype=wp.int32, device=self._dev)
-            weights = wp.empty(n_w, dtype=wp.vec2, device=self._dev)
-            wp.launch(
-                wf.psps_pairs_kernel,
-                dim=n_w,
-                inputs=[
-                    coords[axis],
-                    float(pk.stack_m0[axis]),
-                    float(pk.stack_spacing[axis]),
-                    float(pk.stack_h[axis]),
-                    K,
-                    pk.n,
-                    0,
-                ],
-                outputs=[knot, weights],
-                device=self._dev,
-            )
-            k = knot.numpy().astype(np.int64)
-            b = weights.numpy()
-            slot_of = np.ones(K + 2, dtype=np.int64)
-            used = np.unique(np.concatenate([k[b[:, 0] > 0], k[b[:, 1] > 0] + 1]))
-            for i in used:
-                if 1 <= i <= K and prepared.nonempty[pk.stack_first[axis] + i - 1]:
-                    slot_of[i] = len(slot_sheet)
-                    slot_sheet.append(int(pk.stack_first[axis] + i - 1))
-            taps[:, 0] = np.where(b[:, 0] > 0, slot_of[k], 1)
-            taps[:, 1] = np.where(b[:, 1] > 0, slot_of[k + 1], 1)
-        else:
-            weights = wp.zeros(n_w, dtype=wp.vec2, device=self._dev)
-        if len(slot_sheet) * plane_size >= 1 << 31:
+        ap = bp.axes[axis]
+        ua, va = plane_axes(axis)
+        nu, nv = len(bp.coords[ua]), len(bp.coords[va])
+        if len(ap.slot_sheet) * nu * nv >= 1 << 31:
             raise NeusogaError("block too large for int32 plane offsets; lower max_memory")
-        taps_d = self._to_device((taps * plane_size).astype(np.int32), wp.vec2i)
-        planes = wp.empty(len(slot_sheet) * plane_size, dtype=wp.float32, device=self._dev)
-        slots_d = self._to_device(np.asarray(slot_sheet, np.int32), wp.int32)
+        planes = wp.empty(len(ap.slot_sheet) * nu * nv, dtype=wp.float32, device=self._dev)
+        slots_d = self._to_device(ap.slot_sheet, wp.int32)
         vchunk = nv if self._dev.is_cpu else 1
-        total = len(slot_sheet) * nu * ((nv + vchunk - 1) // vchunk)
-        ss = prepared.sheets
+        total = len(ap.slot_sheet) * nu * ((nv + vchunk - 1) // vchunk)
+        us, vs = coords[ua], coords[va]
         self._launch(
             wf.sheet_planes_kernel,
             total,
@@ -620,38 +470,27 @@ class WarpBackend(KernelCSG, Backend):
             [planes],
             cost=vchunk,
         )
-        return planes, taps_d, weights
+        return planes, self._to_device(ap.slot, wp.vec2i), self._to_device(ap.weight, wp.vec2)
 
-    def _grid_separable(self, prepared: _Prepared, model: Model, grid: GridSpec, mode, parts):
-        wf = self.kernels
-        coords = [self._f32(grid.axis_coords(a))[0] for a in range(3)]
-        need_stacks = parts or mode != "hull"
+    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
+        wf, wp = self.kernels, self._wp
+        ss, _st = dev
+        coords = [self._to_device(c, wp.float32) for c in bp.coords]
         gp = wf.GridPlanes()
-        gp.planes_x, gp.taps_x, gp.weights_x = self._axis_planes(prepared, 0, coords, need_stacks)
-        gp.planes_y, gp.taps_y, gp.weights_y = self._axis_planes(prepared, 1, coords, need_stacks)
-        gp.planes_z, gp.taps_z, gp.weights_z = self._axis_planes(prepared, 2, coords, need_stacks)
-        nx, ny, nz = grid.shape
+        gp.planes_x, gp.slots_x, gp.weights_x = self._planes(ss, bp, 0, coords)
+        gp.planes_y, gp.slots_y, gp.weights_y = self._planes(ss, bp, 1, coords)
+        gp.planes_z, gp.slots_z, gp.weights_z = self._planes(ss, bp, 2, coords)
+        nx, ny, nz = bp.grid.shape
         gp.nx, gp.ny, gp.nz = nx, ny, nz
         gp.zchunk = nz if self._dev.is_cpu else 1
         threads = nx * ny * ((nz + gp.zchunk - 1) // gp.zchunk)
-        code = CONSENSUS_CODES[mode]
-        eps = float(model.params.eps)
+        ks = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]
+        size = bp.grid.size
         if not parts:
-            host, out = self._out((grid.size,))
-            self._launch(
-                wf.consensus_grid_kernel,
-                threads,
-                lambda o: [gp, o, code, eps],
-                [out],
-                cost=gp.zchunk,
-            )
-            return self._host(host, out).reshape(grid.shape)
-        host, out = self._out((len(PART_NAMES), grid.size))
-        self._launch(
-            wf.parts_grid_kernel, threads, lambda o: [gp, o, code, eps], [out], cost=gp.zchunk
-        )
-        res = self._host(host, out)
-        return {k: res[c].reshape(grid.shape) for c, k in enumerate(PART_NAMES)}
+            res = self._run(ks["grid"], threads, lambda o: [gp, o, eps], (size,), gp.zchunk)
+            return res.reshape(bp.grid.shape)
+        res = self._run(ks["grid_parts"], threads, lambda o: [gp, o, eps], (7, size), gp.zchunk)
+        return {k: res[c].reshape(bp.grid.shape) for c, k in enumerate(PART_NAMES)}
 
     def close(self):
         if self._pool is not None:
