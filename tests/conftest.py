@@ -76,8 +76,24 @@ def load_npz_fixture(name: str) -> dict:
         return {k: d[k] for k in d.files}
 
 
+#: model fixtures by kind: "reference" = a hand-built model evaluated by the float64
+#: reference (tests/fixtures/make_fixtures.py); "snapshot" = a golden snapshot of the
+#: whole pipeline (a model reconstructed from a shared mesh, regenerated whenever
+#: observation changes; it pins behaviour, it proves nothing about the SPEC).  The
+#: SPEC 9 contract with closed-form answers is tests/fixtures/contract.json.
+MODEL_FIXTURE_KINDS = {"synthetic": "reference", "torus": "snapshot"}
+
+
 def model_fixture_names() -> list[str]:
     return sorted(p.stem.removeprefix("model_") for p in FIXTURES.glob("model_*.json"))
+
+
+def model_fixture_params() -> list:
+    """pytest params of the model fixtures, with ids saying which kind each is."""
+    return [
+        pytest.param(n, id=f"{MODEL_FIXTURE_KINDS.get(n, 'snapshot')}-{n}")
+        for n in model_fixture_names()
+    ]
 
 
 @pytest.fixture(scope="session")

@@ -1,16 +1,24 @@
-"""Every backend against the NumPy reference fixtures (SPEC section 9).
+"""Every backend against the fixtures the float64 reference wrote (SPEC section 9).
+
+Two kinds (``conftest.MODEL_FIXTURE_KINDS``, in the test ids): ``reference``
+fixtures are hand-built inputs (sheets, stacks, the synthetic model)
+evaluated by the NumPy reference; the ``snapshot`` model (torus) is a golden
+snapshot of the whole pipeline, regenerated whenever observation changes.
+The contract with closed-form answers, which checks the reference itself, is
+test_contract.py.
 
 Tolerances: SPEC 9 asks float32 backends to match the float64 reference to
-atol = 1e-4 on fields, and exactly on the non-zero PSPS indices.  The NumPy
-backend itself must reproduce its fixtures bit for bit (atol 0), which also
-guards the fixtures against silent drift of the reference.
+atol = 1e-4 on fields, and exactly on the non-zero PSPS indices (observed:
+<= 2.1e-6 on these fixtures for Warp CPU and PoCL).  The NumPy backend is
+compared at atol 0: that is a snapshot guard (the fixtures and the reference
+have not drifted apart), not a check of the reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import load_json_fixture, load_npz_fixture, model_fixture_names
+from conftest import load_json_fixture, load_npz_fixture, model_fixture_params
 
 from neusoga_warp.grid import GridSpec
 from neusoga_warp.model import Model, Sheet, Stack
@@ -85,7 +93,7 @@ def _model(name) -> Model:
     return Model.from_dict(load_json_fixture(f"model_{name}.json"), source=name)
 
 
-@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("name", model_fixture_params())
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
 def test_model_points_fixture(backend, name, mode):
     d = load_npz_fixture(f"model_{name}_eval.npz")
@@ -95,7 +103,7 @@ def test_model_points_fixture(backend, name, mode):
     )
 
 
-@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("name", model_fixture_params())
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
 def test_model_grid_fixture(backend, name, mode):
     d = load_npz_fixture(f"model_{name}_eval.npz")
@@ -104,7 +112,7 @@ def test_model_grid_fixture(backend, name, mode):
     np.testing.assert_allclose(got, d[f"grid_{mode}"], rtol=0, atol=atol_for(backend))
 
 
-@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("name", model_fixture_params())
 def test_model_grid_parts_fixture(backend, name):
     d = load_npz_fixture(f"model_{name}_eval.npz")
     parts = backend.evaluate_grid(_model(name), GridSpec.cube(32), parts=True)
@@ -114,7 +122,7 @@ def test_model_grid_parts_fixture(backend, name):
         )
 
 
-@pytest.mark.parametrize("name", model_fixture_names())
+@pytest.mark.parametrize("name", model_fixture_params())
 def test_grid_matches_points_and_chunking(backend, name):
     """The grid path (separable / fused) equals the per-point path at the grid samples,
     and slab-by-slab evaluation under a tiny memory budget equals one block."""

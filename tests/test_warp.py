@@ -1,8 +1,11 @@
 """Warp-specific behaviour: devices, import hygiene, kernel cache, CUDA build, threads.
 
 The numerical agreement with the reference is tested for every backend in
-test_backends.py; here only what is particular to Warp.  No timing
-assertions (speed lives in bench/).
+test_backends.py; here only what is particular to Warp.  Tests that are not
+about the CPU (threads) or about a missing GPU run on every Warp device
+present: the ``warp`` fixture is warp-cpu and warp-cuda (skipped without
+CUDA, unless NEUSOGA_REQUIRE_BACKENDS names it).  No timing assertions
+(speed lives in bench/).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_json_fixture, load_npz_fixture
+from conftest import load_json_fixture, load_npz_fixture, make_backend
 
 from neusoga_warp.errors import BackendUnavailable, NeusogaError
 from neusoga_warp.grid import GridSpec
@@ -39,9 +42,10 @@ def _run_python(code: str, env_updates: dict, *, drop=()) -> subprocess.Complete
     )
 
 
-@pytest.fixture(scope="module")
-def cpu():
-    return WarpBackend("cpu")
+@pytest.fixture(scope="module", params=["warp-cpu", "warp-cuda"])
+def warp_be(request):
+    """Every Warp device present."""
+    return make_backend(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +105,9 @@ def test_threads_from_env_and_argument(monkeypatch):
         WarpBackend("cpu", grid_path="fast")
 
 
-def test_compile_time_is_recorded(cpu):
-    cpu.transition(np.zeros(4), 2)
-    assert cpu.compile_seconds is not None and cpu.compile_seconds >= 0.0
+def test_compile_time_is_recorded(warp_be):
+    warp_be.transition(np.zeros(4), 2)
+    assert warp_be.compile_seconds is not None and warp_be.compile_seconds >= 0.0
 
 
 # -- import hygiene and kernel cache ------------------------------------------------
@@ -176,11 +180,13 @@ def test_cuda_kernels_compile(tmp_path):
 
 # -- grid paths and threads ------------------------------------------------------
 @pytest.mark.parametrize("mode", ["hull", "intersection", "vote"])
-def test_direct_grid_kernel_equals_separable(model, mode):
+def test_direct_grid_kernel_equals_separable(warp_be, model, mode):
     """The per-voxel fused kernel (no planes) against the separable path."""
     grid = GridSpec((-0.9, -1.0, -0.8), (0.07, 0.06, 0.05), (20, 33, 30))
-    sep = WarpBackend("cpu").evaluate_grid(model, grid, consensus=mode)
-    direct = WarpBackend("cpu", grid_path="direct").evaluate_grid(model, grid, consensus=mode)
+    sep = warp_be.evaluate_grid(model, grid, consensus=mode)
+    direct = WarpBackend(warp_be.device, grid_path="direct").evaluate_grid(
+        model, grid, consensus=mode
+    )
     np.testing.assert_allclose(direct, sep, rtol=0, atol=2e-6)
 
 
@@ -197,36 +203,39 @@ def test_thread_count_does_not_change_results(model):
     )
 
 
-def test_memmap_output_chunked(model, tmp_path, cpu):
+def test_memmap_output_chunked(model, tmp_path, warp_be):
     grid = GridSpec.cube(40)
-    ref = cpu.evaluate_grid(model, grid)
+    ref = warp_be.evaluate_grid(model, grid)
     mm = np.lib.format.open_memmap(
         tmp_path / "f.npy", mode="w+", dtype=np.float32, shape=grid.shape
     )
-    got = cpu.evaluate_grid(model, grid, out=mm, max_memory=1 << 20)
+    got = warp_be.evaluate_grid(model, grid, out=mm, max_memory=1 << 20)
     assert got is mm
     mm.flush()
     np.testing.assert_array_equal(np.load(tmp_path / "f.npy"), ref)
 
 
-def test_point_parts_match_grid_parts(model, cpu):
+def test_point_parts_match_grid_parts(model, warp_be):
     d = load_npz_fixture("model_synthetic_eval.npz")
     grid = GridSpec.cube(32)
-    parts = cpu.evaluate_points(model, grid.points(), parts=True)
+    parts = warp_be.evaluate_points(model, grid.points(), parts=True)
+    gparts = warp_be.evaluate_grid(model, grid, parts=True)
     for key, vol in parts.items():
+        # SPEC 9 against the reference (observed 6e-7); grid vs points: float32 rounding only
         np.testing.assert_allclose(
             vol.reshape(grid.shape), d[f"part_{key}"], rtol=0, atol=1e-4, err_msg=key
         )
+        np.testing.assert_allclose(vol.reshape(grid.shape), gparts[key], rtol=0, atol=2e-6)
 
 
 # -- float32 details ---------------------------------------------------------------
-def test_edge_vertical_in_float32_is_dropped(cpu):
+def test_edge_vertical_in_float32_is_dropped(warp_be):
     """x0 != x1 in float64 but equal in float32: no NaN, and it contributes ~nothing."""
     from neusoga_warp import reference as ref
 
     ring = np.array([[-0.5, -0.5], [0.3, -0.5], [0.3 + 1e-12, 0.5], [-0.5, 0.5]])
     uv = np.random.default_rng(1234).uniform(-1, 1, (3000, 2))
-    got = cpu.sheet_field(Sheet([ring]), uv, delta=2 / 256, n=2)
+    got = warp_be.sheet_field(Sheet([ring]), uv, delta=2 / 256, n=2)
     assert np.all(np.isfinite(got))
     np.testing.assert_allclose(
         got, ref.sheet_field([ring], uv, delta=2 / 256, n=2), rtol=0, atol=1e-4
@@ -234,7 +243,7 @@ def test_edge_vertical_in_float32_is_dropped(cpu):
 
 
 @pytest.mark.parametrize("n", range(1, 9))
-def test_transition_symmetry_float32(cpu, n):
+def test_transition_symmetry_float32(warp_be, n):
     """H(-s) = 1 - H(s) in float32.
 
     Tolerance 1e-6: near s = 0 the alternating sum's terms reach (n/2)^n / n!
@@ -242,7 +251,7 @@ def test_transition_symmetry_float32(cpu, n):
     largest term (6e-8 each) remain.
     """
     s = np.linspace(-1.2, 1.2, 2401)
-    h = cpu.transition(s, n).astype(np.float64)
-    hm = cpu.transition(-s, n).astype(np.float64)
+    h = warp_be.transition(s, n).astype(np.float64)
+    hm = warp_be.transition(-s, n).astype(np.float64)
     np.testing.assert_allclose(h + hm, 1.0, rtol=0, atol=1e-6)
     assert np.all(np.diff(h) >= 0.0)  # monotone
