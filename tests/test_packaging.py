@@ -19,11 +19,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_kernels_subpackage_is_the_top_level_folder():
-    import neusoga_warp.kernels as k
-
+    """From the checkout (PYTHONPATH=repo, whatever is installed) the subpackage is kernels/."""
     link = ROOT / "neusoga_warp" / "kernels"
     assert link.is_symlink() and os.readlink(link) == "../kernels"
-    assert Path(k.__file__).resolve().parent == (ROOT / "kernels").resolve()
+    code = "import neusoga_warp.kernels as k, pathlib; print(pathlib.Path(k.__file__).resolve())"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert Path(r.stdout.strip()).parent == (ROOT / "kernels").resolve()
 
 
 @pytest.mark.slow
