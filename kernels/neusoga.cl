@@ -43,7 +43,9 @@
 /* No a * b + c -> fma contraction: Warp's CPU code does not contract, and
  * with it off the two kernel languages give bit-identical primitives
  * (H, CSG, sheets, stacks on tests/test_primitives_large.py's inputs). */
+#ifndef NEU_ALLOW_CONTRACT /* experiments: build_options=("-DNEU_ALLOW_CONTRACT",) */
 #pragma OPENCL FP_CONTRACT OFF
+#endif
 
 /* Type-generic (float or float8) min / max / abs: vector ternaries select
  * per component. */
