@@ -343,14 +343,22 @@ __kernel void k_sheet_plane(SHEET_PARAMS, __global const int *sheet_ids,
 /* B_k F_k + B_{k+1} F_{k+1} from the planes of one axis.  slot[2 i + j] is
  * the plane slot of the term with weight wt[2 i + j]; the planner gives an
  * absent term (cap, empty sheet, zero weight) slot 0 and weight 0, so the
- * loads are unconditional and the work-item loop vectorizes.  (Scalar
- * int/float arrays, not int2/float2: LLVM's loop vectorizer rejects loops
- * that already contain vector-typed values.) */
+ * loads are unconditional and the work-item loop vectorizes.  The selects on
+ * a negative slot never fire with the planner's tables, but this form is the
+ * one PoCL 3 compiles best: the plain w0 * a + w1 * b took the 256^3 vote
+ * voxel kernel from 0.24 s to 0.33-0.5 s (kernel profiling, bunny model).
+ * (Scalar int/float arrays, not int2/float2: LLVM's loop vectorizer rejects
+ * loops that already contain vector-typed values.) */
 NEU_INLINE float blend(__global const float *plane, __global const int *slot,
                        __global const float *wt, int i, size_t stride, size_t off)
 {
-    return wt[2 * i] * plane[(size_t)slot[2 * i] * stride + off] +
-           wt[2 * i + 1] * plane[(size_t)slot[2 * i + 1] * stride + off];
+    const int s0 = slot[2 * i], s1 = slot[2 * i + 1];
+    const float w0 = s0 >= 0 ? wt[2 * i] : 0.0f;
+    const float w1 = s1 >= 0 ? wt[2 * i + 1] : 0.0f;
+    float acc = 0.0f;
+    acc += w0 * plane[(size_t)(s0 < 0 ? 0 : s0) * stride + off];
+    acc += w1 * plane[(size_t)(s1 < 0 ? 0 : s1) * stride + off];
+    return acc;
 }
 
 /* Per voxel of an [nx, ny, nz] block: views from plane slot 0 of each axis,
@@ -408,8 +416,13 @@ NEU_INLINE void grid_voxel(__global const float *plane_x, __global const float *
 NEU_INLINE float8 blend_row8(__global const float *plane, __global const int *slot,
                              __global const float *wt, int i, size_t stride, size_t off)
 {
-    return wt[2 * i] * NEU_LD8(plane + (size_t)slot[2 * i] * stride + off) +
-           wt[2 * i + 1] * NEU_LD8(plane + (size_t)slot[2 * i + 1] * stride + off);
+    const int s0 = slot[2 * i], s1 = slot[2 * i + 1];
+    const float w0 = s0 >= 0 ? wt[2 * i] : 0.0f;
+    const float w1 = s1 >= 0 ? wt[2 * i + 1] : 0.0f;
+    float8 acc = (float8)(0.0f);
+    acc += w0 * NEU_LD8(plane + (size_t)(s0 < 0 ? 0 : s0) * stride + off);
+    acc += w1 * NEU_LD8(plane + (size_t)(s1 < 0 ? 0 : s1) * stride + off);
+    return acc;
 }
 
 NEU_INLINE void grid_voxel8(__global const float *plane_x, __global const float *plane_y,

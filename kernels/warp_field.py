@@ -356,13 +356,6 @@ class GridPlanes:
     zchunk: int  # z samples per thread: nz on the CPU (a thread per row), 1 on CUDA
 
 
-@wp.func
-def blend_taps(
-    planes: wp.array(dtype=float), slot: wp.vec2i, b: wp.vec2, stride: int, at: int
-) -> float:
-    return b[0] * planes[slot[0] * stride + at] + b[1] * planes[slot[1] * stride + at]
-
-
 @wp.struct
 class Parts:
     side: float
@@ -373,23 +366,59 @@ class Parts:
     fz: float
 
 
+@wp.struct
+class RowTaps:
+    """What every voxel of one (i, j) row of a block shares, loaded once per row
+    (the compiler cannot hoist loads past the output's stores)."""
+
+    top: float
+    at_x: int  # flat offset of (j, 0) in a (ny, nz) plane
+    at_y: int  # of (i, 0) in a (nx, nz) plane
+    at_z: int  # of (i, j) in a (nx, ny) plane
+    x0: int  # offsets of B_k's and B_{k+1}'s x planes at (j, 0)
+    x1: int
+    y0: int
+    y1: int
+    bx: wp.vec2
+    by: wp.vec2
+
+
 @wp.func
-def grid_parts(gp: GridPlanes, i: int, j: int, l: int, stacks: bool) -> Parts:
-    """The six intermediate values at voxel (i, j, l) of a block."""
-    at_x = j * gp.nz + l
-    at_y = i * gp.nz + l
-    at_z = i * gp.ny + j
+def row_taps(gp: GridPlanes, i: int, j: int) -> RowTaps:
+    r = RowTaps()
+    r.at_x = j * gp.nz
+    r.at_y = i * gp.nz
+    r.at_z = i * gp.ny + j
+    r.top = gp.planes_z[r.at_z]
+    sx = gp.slots_x[i]
+    sy = gp.slots_y[j]
+    r.x0 = sx[0] * gp.ny * gp.nz + r.at_x
+    r.x1 = sx[1] * gp.ny * gp.nz + r.at_x
+    r.y0 = sy[0] * gp.nx * gp.nz + r.at_y
+    r.y1 = sy[1] * gp.nx * gp.nz + r.at_y
+    r.bx = gp.weights_x[i]
+    r.by = gp.weights_y[j]
+    return r
+
+
+@wp.func
+def voxel_parts(gp: GridPlanes, rt: RowTaps, l: int, stacks: bool) -> Parts:
+    """The six intermediate values at voxel l of a row: views, B_k F_k + B_{k+1} F_{k+1}."""
     r = Parts()
-    r.side = gp.planes_x[at_x]
-    r.front = gp.planes_y[at_y]
-    r.top = gp.planes_z[at_z]
+    r.side = gp.planes_x[rt.at_x + l]
+    r.front = gp.planes_y[rt.at_y + l]
+    r.top = rt.top
     r.fx = float(0.0)
     r.fy = float(0.0)
     r.fz = float(0.0)
     if stacks:
-        r.fx = blend_taps(gp.planes_x, gp.slots_x[i], gp.weights_x[i], gp.ny * gp.nz, at_x)
-        r.fy = blend_taps(gp.planes_y, gp.slots_y[j], gp.weights_y[j], gp.nx * gp.nz, at_y)
-        r.fz = blend_taps(gp.planes_z, gp.slots_z[l], gp.weights_z[l], gp.nx * gp.ny, at_z)
+        r.fx = rt.bx[0] * gp.planes_x[rt.x0 + l] + rt.bx[1] * gp.planes_x[rt.x1 + l]
+        r.fy = rt.by[0] * gp.planes_y[rt.y0 + l] + rt.by[1] * gp.planes_y[rt.y1 + l]
+        sz = gp.slots_z[l]
+        bz = gp.weights_z[l]
+        nxy = gp.nx * gp.ny
+        z0 = gp.planes_z[sz[0] * nxy + rt.at_z]
+        r.fz = bz[0] * z0 + bz[1] * gp.planes_z[sz[1] * nxy + rt.at_z]
     return r
 
 
@@ -464,9 +493,9 @@ def make_mode_kernels(mode: int) -> dict:
         j = row % gp.ny
         i = row // gp.ny
         l0 = c * gp.zchunk
+        rt = row_taps(gp, i, j)
         for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
-            r = grid_parts(gp, i, j, l, wp.static(stacks))
-            out_field[row * gp.nz + l] = combine(r, eps)
+            out_field[row * gp.nz + l] = combine(voxel_parts(gp, rt, l, wp.static(stacks)), eps)
 
     @wp.kernel
     def grid_parts_kernel(
@@ -480,8 +509,9 @@ def make_mode_kernels(mode: int) -> dict:
         j = row % gp.ny
         i = row // gp.ny
         l0 = c * gp.zchunk
+        rt = row_taps(gp, i, j)
         for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
-            r = grid_parts(gp, i, j, l, True)
+            r = voxel_parts(gp, rt, l, True)
             v = row * gp.nz + l
             out_parts[0, v] = r.side
             out_parts[1, v] = r.front
