@@ -11,9 +11,8 @@ from __future__ import annotations
 import numpy as np
 from conftest import load_json_fixture
 
-from neusoga_warp import edit
 from neusoga_warp.grid import GridSpec
-from neusoga_warp.model import Model
+from neusoga_warp.model import Model, Sheet
 
 
 def _fresh(backend):
@@ -65,14 +64,13 @@ def test_in_place_edits_are_seen(kernel_backend):
     )
 
 
-def test_edit_module_sheet_replaced_in_place(kernel_backend):
-    """`edit.remove_ring` returns a copy; assigning its sheet into the original
-    model (same object, new content) is seen too."""
+def test_sheet_replaced_in_place(kernel_backend):
+    """A sheet swapped for another (what the model tools do) on the same model object."""
     be = kernel_backend
     model = _model()
     grid = GridSpec.cube(20)
-    be.evaluate_grid(model, grid, consensus="hull")
-    edited = edit.remove_ring(model, "view", 2, 0, 1)  # the hole of the top view
-    model.views[2] = edited.views[2]
+    before = be.evaluate_grid(model, grid, consensus="hull")
+    model.views[2] = Sheet(model.views[2].rings[:1])  # the top view without its hole
     got = be.evaluate_grid(model, grid, consensus="hull")
-    np.testing.assert_array_equal(got, _fresh(be).evaluate_grid(edited, grid, consensus="hull"))
+    np.testing.assert_array_equal(got, _fresh(be).evaluate_grid(model, grid, consensus="hull"))
+    assert np.abs(got - before).max() > 0.5
