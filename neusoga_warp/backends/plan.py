@@ -291,26 +291,21 @@ def digest(model: Model) -> str:
 
     Rings, stack positions and spacing, and the parameters: a model edited in
     place (`neusoga_warp.edit` or by hand) gets a new digest, so a backend's
-    cached tables cannot go stale.  About 1 ms for a model of ~10^5 vertices.
+    cached tables cannot go stale.  About 2 ms for a model of ~500 sheets.
     """
     h = hashlib.blake2b(digest_size=16)
     p = model.params
+    sheets = [*model.views, *(s for st in model.stacks for s in st.sheets)]
+    rings = [r for s in sheets for r in s.rings]
     h.update(repr((p.n, p.delta, p.tau, p.eps)).encode())
-
-    def sheet(s: Sheet):
-        h.update(b"S%d" % len(s.rings))
-        for r in s.rings:
-            r = np.ascontiguousarray(r, dtype=np.float64)
-            h.update(b"R%d" % len(r))
-            h.update(r.tobytes())
-
-    for v in model.views:
-        sheet(v)
     for st in model.stacks:
         h.update(repr((st.axis, st.spacing, len(st.sheets))).encode())
         h.update(np.ascontiguousarray(st.positions, dtype=np.float64).tobytes())
-        for s in st.sheets:
-            sheet(s)
+    # the structure (rings per sheet, vertices per ring), then every vertex in one buffer
+    h.update(np.array([len(s.rings) for s in sheets], np.int64).tobytes())
+    h.update(np.array([len(r) for r in rings], np.int64).tobytes())
+    if rings:
+        h.update(np.concatenate(rings, axis=0).astype(np.float64, copy=False).tobytes())
     return h.hexdigest()
 
 
