@@ -38,11 +38,17 @@ def required_backends() -> set[str]:
 
 
 def make_backend(backend_id: str):
-    name, device = _SPECS[backend_id]
+    """A backend by test id; ``warp-cpu-N`` is the Warp CPU backend with N threads."""
     try:
+        if backend_id.startswith("warp-cpu-"):
+            from neusoga_warp.backends.warp_backend import WarpBackend
+
+            return WarpBackend("cpu", threads=int(backend_id.rsplit("-", 1)[1]))
+        name, device = _SPECS[backend_id]
         return get_backend(name, device)
     except BackendUnavailable as exc:
-        if backend_id in required_backends():
+        base = "warp-cpu" if backend_id.startswith("warp-cpu-") else backend_id
+        if base in required_backends():
             pytest.fail(f"backend {backend_id} is required (NEUSOGA_REQUIRE_BACKENDS) but: {exc}")
         pytest.skip(f"{backend_id} not available: {exc}")
 
@@ -70,8 +76,24 @@ def load_npz_fixture(name: str) -> dict:
         return {k: d[k] for k in d.files}
 
 
+#: model fixtures by kind: "reference" = a hand-built model evaluated by the float64
+#: reference (tests/fixtures/make_fixtures.py); "snapshot" = a golden snapshot of the
+#: whole pipeline (a model reconstructed from a shared mesh, regenerated whenever
+#: observation changes; it pins behaviour, it proves nothing about the SPEC).  The
+#: SPEC 9 contract with closed-form answers is tests/fixtures/contract.json.
+MODEL_FIXTURE_KINDS = {"synthetic": "reference", "torus": "snapshot"}
+
+
 def model_fixture_names() -> list[str]:
     return sorted(p.stem.removeprefix("model_") for p in FIXTURES.glob("model_*.json"))
+
+
+def model_fixture_params() -> list:
+    """pytest params of the model fixtures, with ids saying which kind each is."""
+    return [
+        pytest.param(n, id=f"{MODEL_FIXTURE_KINDS.get(n, 'snapshot')}-{n}")
+        for n in model_fixture_names()
+    ]
 
 
 @pytest.fixture(scope="session")
