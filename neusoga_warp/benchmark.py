@@ -169,10 +169,7 @@ def _backend_request(bid: str) -> tuple[str, str | None]:
 
 def model_stats(model) -> dict:
     """Slices per stack, edges and mean edges per u-bin of the packed model."""
-    try:
-        from .backends.plan import pack_model
-    except ImportError:  # before the host planner moved into backends/
-        from .packed import pack_model
+    from .backends.plan import pack_model
 
     pk = pack_model(model)
     return {
