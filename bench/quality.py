@@ -52,7 +52,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 OURS = ("hull", "intersection", "vote", "auto")
-PEERS = ("poisson", "poisson_trim", "bpa", "alpha")
+PEERS = ("poisson", "poisson_trim", "bpa", "alpha", "meshlib", "pml_poisson")
 PEER_HINT = 'not installed: pip install "neusoga-warp[bench]"'
 CONDITIONS = ("clean", "gauss", "outliers", "nonuniform")
 #: synthetic solids (tests/synthetic.py), prefixed so they never clash with a
@@ -169,6 +169,7 @@ def run_ours(points, grid, params, backend):
     t0 = time.perf_counter()
     model = build_model(points, params, resolve=False)  # auto is chosen below, on the parts
     t_obs = time.perf_counter() - t0
+    model.metadata["bench_compactness"] = model_compactness(model, len(points))
     g = GridSpec.cube(grid)
     t0 = time.perf_counter()
     parts = backend.evaluate_grid(model, g, consensus="vote", parts=True)
@@ -214,6 +215,25 @@ def run_ours(points, grid, params, backend):
     return out, model
 
 
+def model_compactness(model, n_points):
+    """Control points (``neusoga_warp.summary``'s count: every ring vertex of the
+    views and slices) and the size of the model file `save_model` writes, against
+    the float32 cloud (12 bytes per point)."""
+    import tempfile
+
+    from neusoga_warp.model import save_model
+    from neusoga_warp.summary import POINT_BYTES, summarize
+
+    with tempfile.TemporaryDirectory() as d:
+        path = save_model(model, Path(d) / "model.json")
+        s = summarize(model, model_path=path)["compression"]
+    return {
+        "control_points": int(s["control_points"]),
+        "model_bytes": int(s["model_bytes"]),
+        "cloud_bytes": POINT_BYTES * int(n_points),
+    }
+
+
 def _o3d():
     try:
         import open3d as o3d
@@ -232,14 +252,37 @@ def _to_trimesh(m):
     return trimesh.Trimesh(v, f, process=True)
 
 
-def run_peers(points, names, o3d):
-    """{peer: (mesh or None, seconds, error)}."""
-    from scipy.spatial import cKDTree
+def _meshlib():
+    try:
+        import meshlib.mrmeshnumpy as mn
+        import meshlib.mrmeshpy as mr
+    except Exception:
+        return None
+    return mr, mn
 
+
+def _pymeshlab():
+    try:
+        import pymeshlab
+    except Exception:
+        return None
+    return pymeshlab
+
+
+#: which peers each library provides, and its install hint
+PEER_LIBS = {
+    "poisson": "open3d",
+    "poisson_trim": "open3d",
+    "bpa": "open3d",
+    "alpha": "open3d",
+    "meshlib": "meshlib",
+    "pml_poisson": "pymeshlab",
+}
+
+
+def run_open3d(points, names, o3d, spacing):
+    """Open3D peers: {peer: (mesh or None, seconds, error)}."""
     out = {}
-    if o3d is None:
-        return {p: (None, 0.0, PEER_HINT) for p in names}
-    spacing = float(cKDTree(points).query(points, k=2)[0][:, 1].mean())
     t0 = time.perf_counter()
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
@@ -282,9 +325,84 @@ def run_peers(points, names, o3d):
     return out
 
 
+def run_meshlib(points, lib):
+    """meshlib's normal-free local triangulation (``triangulatePointCloud``,
+    default TriangulationParameters): not a solid, usually open at thin parts."""
+    import trimesh
+
+    mr, mn = lib
+    t0 = time.perf_counter()
+    try:
+        m = mr.triangulatePointCloud(mn.pointCloudFromPoints(np.ascontiguousarray(points)))
+        v, f = mn.getNumpyVerts(m), mn.getNumpyFaces(m.topology)
+    except Exception as exc:
+        return None, 0.0, f"{type(exc).__name__}: {exc}"
+    t = time.perf_counter() - t0
+    if len(f) == 0:
+        return None, t, "empty mesh"
+    return trimesh.Trimesh(v, f, process=True), t, None
+
+
+def run_pml_poisson(points, ml):
+    """MeshLab's screened Poisson (depth 8) on MeshLab's own normals:
+    ``compute_normal_for_point_clouds`` (PCA over 10 neighbours, orientation
+    propagated over the neighbour graph), then one global sign: flipped when
+    most normals point towards the centroid (MeshLab's orientation leaves the
+    global sign arbitrary; a user would flip an inside-out result)."""
+    import trimesh
+
+    t0 = time.perf_counter()
+    try:
+        ms = ml.MeshSet()
+        ms.add_mesh(ml.Mesh(vertex_matrix=np.asarray(points, dtype=np.float64)))
+        ms.compute_normal_for_point_clouds(k=10)
+        n = ms.current_mesh().vertex_normal_matrix()
+        outward = np.sum(n * (points - points.mean(axis=0)), axis=1) > 0
+        if outward.mean() < 0.5:
+            ms = ml.MeshSet()
+            ms.add_mesh(ml.Mesh(vertex_matrix=np.asarray(points, np.float64), v_normals_matrix=-n))
+        # one thread: on a shared 2-core machine MeshLab's OpenMP threads spun
+        # against the other jobs (266 s for the bunny instead of ~15 s)
+        ms.generate_surface_reconstruction_screened_poisson(depth=8, threads=1)
+        cm = ms.current_mesh()
+        v, f = cm.vertex_matrix(), cm.face_matrix()
+    except Exception as exc:
+        return None, 0.0, f"{type(exc).__name__}: {exc}"
+    t = time.perf_counter() - t0
+    if len(f) == 0:
+        return None, t, "empty mesh"
+    return trimesh.Trimesh(v, f, process=True), t, None
+
+
+def run_peers(points, names, o3d=None):
+    """{peer: (mesh or None, seconds, error)}; a peer whose library is missing
+    gets the install hint as its error."""
+    from scipy.spatial import cKDTree
+
+    out = {}
+    spacing = float(cKDTree(points).query(points, k=2)[0][:, 1].mean())
+    o3d_names = [p for p in names if PEER_LIBS.get(p) == "open3d"]
+    if o3d_names:
+        if o3d is None:
+            out.update({p: (None, 0.0, PEER_HINT) for p in o3d_names})
+        else:
+            out.update(run_open3d(points, o3d_names, o3d, spacing))
+    if "meshlib" in names:
+        lib = _meshlib()
+        out["meshlib"] = (None, 0.0, PEER_HINT) if lib is None else run_meshlib(points, lib)
+    if "pml_poisson" in names:
+        ml = _pymeshlab()
+        out["pml_poisson"] = (None, 0.0, PEER_HINT) if ml is None else run_pml_poisson(points, ml)
+    for p in names:
+        out.setdefault(p, (None, 0.0, f"unknown peer {p!r}"))
+    return out
+
+
 def _peers_child(points, names):
     """`run_peers` in a child process; meshes travel back as (vertices, faces) arrays."""
-    res = run_peers(points, names, _o3d())
+    res = run_peers(
+        points, names, _o3d() if any(PEER_LIBS.get(p) == "open3d" for p in names) else None
+    )
     return {
         k: (None if m is None else (np.asarray(m.vertices), np.asarray(m.faces)), t, err)
         for k, (m, t, err) in res.items()
@@ -300,13 +418,11 @@ def run_peers_isolated(points, names, o3d):
 
     import trimesh
 
-    if o3d is None:
-        return run_peers(points, names, None)
     try:
         with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as ex:
             res = ex.submit(_peers_child, np.asarray(points), list(names)).result()
     except cf.process.BrokenProcessPool:
-        return {p: (None, 0.0, "crashed: the Open3D process died") for p in names}
+        return {p: (None, 0.0, "crashed: the peer process died") for p in names}
     return {
         k: (None if vf is None else trimesh.Trimesh(*vf, process=False), t, err)
         for k, (vf, t, err) in res.items()
@@ -314,59 +430,144 @@ def run_peers_isolated(points, names, o3d):
 
 
 # -- gallery ------------------------------------------------------------------
-def _shade(ax, pts, nrm, title, lo, hi):
-    light = np.array([0.4, -0.5, 0.77])
-    light /= np.linalg.norm(light)
-    c = 0.25 + 0.75 * np.abs(nrm @ light)
-    ax.scatter(
-        pts[:, 0],
-        pts[:, 1],
-        pts[:, 2],
-        s=0.6,
-        c=c,
-        cmap="gray",
-        vmin=0,
-        vmax=1,
-        depthshade=False,
-        linewidths=0,
+def _version(dist):
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
+
+
+def gallery_panels(sel, res, consensus, peer_rows):
+    """[(title, mesh)]: ours (the default consensus) and the best peer by F@1%."""
+    by = {r["method"]: r for r in sel}
+
+    def title(label, r):
+        if r.get("error"):
+            return f"{label} (failed)"
+        wt = "" if r["watertight"] and r["positive_volume"] else ", not watertight"
+        return f"{label}: F@1% {r['fscore']['0.01']:.3f}, NC {r['normal_consistency']:.3f}{wt}"
+
+    label = f"ours ({consensus}" + (
+        f" -> {by['auto']['chosen']})" if by.get(consensus, {}).get("chosen") else ")"
     )
-    _frame(ax, title, lo, hi)
+    panels = [(title(label, by[consensus]), res[consensus][0])]
+    ok = [by[m] for m in peer_rows if m in by and not by[m].get("error")]
+    if ok:
+        best = max(ok, key=lambda r: r["fscore"]["0.01"])
+        panels.append((title(f"best peer: {best['method']}", best), res[best["method"]][0]))
+    return panels
 
 
-def _frame(ax, title, lo, hi):
-    ctr, r = (lo + hi) / 2, (hi - lo).max() / 2
-    for i, setl in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
-        setl(ctr[i] - r, ctr[i] + r)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=25, azim=-60)
-    ax.set_axis_off()
-    ax.set_title(title, fontsize=9)
+def save_panels(folder, panels):
+    """The gallery's meshes as PLY files plus their titles, so that
+    ``--gallery-only`` can draw the pictures again without re-running."""
+    folder.mkdir(parents=True, exist_ok=True)
+    index = []
+    for i, (title, mesh) in enumerate(panels):
+        f = None
+        if mesh is not None:
+            f = f"panel{i}.ply"
+            mesh.export(folder / f)
+        index.append({"title": title, "file": f})
+    (folder / "panels.json").write_text(json.dumps(index, indent=1))
 
 
-def gallery(path, name, points, panels, lo, hi):
-    """Input points | each (title, mesh) panel, as shaded surface samples."""
+def load_panels(folder):
+    import trimesh
+
+    index = json.loads((folder / "panels.json").read_text())
+    return [
+        (p["title"], None if p["file"] is None else trimesh.load(folder / p["file"], process=False))
+        for p in index
+    ]
+
+
+#: shapes modelled with +y up (the rest: +z), so the gallery shows them upright
+SHAPE_UP = {"bunny": "y", "wallhole": "y"}
+#: the gallery's two views: front-left from above, and the opposite side
+GALLERY_VIEWS = ((-60.0, 25.0), (120.0, 25.0))
+
+
+def gallery(path, name, panels, truth, size=300):
+    """Shaded renders (``neusoga_warp.render``, flat shading) of each (title,
+    mesh) panel and the truth from two sides, one camera and scale for all (the
+    truth's bounding box).  The truth is drawn two-sided: several shared meshes
+    are not consistently wound, and their back faces would show red."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from neusoga_warp.metrics import sample_with_normals
+    from neusoga_warp.render import render_mesh
 
-    fig = plt.figure(figsize=(4 * (1 + len(panels)), 4.2))
-    ax = fig.add_subplot(1, 1 + len(panels), 1, projection="3d")
-    sub = points[np.random.default_rng(0).permutation(len(points))[:8000]]
-    ax.scatter(sub[:, 0], sub[:, 1], sub[:, 2], s=0.5, c=sub[:, 2], cmap="viridis", linewidths=0)
-    _frame(ax, f"{name}: input ({len(points)} points)", lo, hi)
-    for i, (title, mesh) in enumerate(panels):
-        ax = fig.add_subplot(1, 1 + len(panels), 2 + i, projection="3d")
-        if mesh is None:
-            _frame(ax, title + " (no mesh)", lo, hi)
-            continue
-        p, n = sample_with_normals(mesh, 25000, seed=0)
-        _shade(ax, p, n, title, lo, hi)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    up = SHAPE_UP.get(name, "z")
+    cols = [*panels, (f"truth ({name}; drawn two-sided)", truth)]
+    nv = len(GALLERY_VIEWS)
+    dpi = 100
+    fig = plt.figure(figsize=(len(cols) * size / dpi, nv * size / dpi + 0.35), dpi=dpi)
+    for r, (az, el) in enumerate(GALLERY_VIEWS):
+        for c, (title, mesh) in enumerate(cols):
+            ax = fig.add_axes(
+                (
+                    c / len(cols),
+                    1 - (r + 1) * size / dpi / fig.get_figheight() - 0.3 / fig.get_figheight(),
+                    1 / len(cols),
+                    size / dpi / fig.get_figheight(),
+                )
+            )
+            ax.set_axis_off()
+            if mesh is None:
+                img = np.full((size, size, 3), 255, np.uint8)
+                title = title + " (no mesh)"
+            else:
+                img = render_mesh(
+                    mesh,
+                    size=size,
+                    azim=az,
+                    elev=el,
+                    box=truth.bounds,
+                    up=up,
+                    back_color=None if c == len(cols) - 1 else (0.9, 0.35, 0.3),
+                )
+            ax.imshow(img, interpolation="nearest")
+            if r == 0:
+                fig.text(
+                    (c + 0.5) / len(cols),
+                    1 - 0.05 / fig.get_figheight(),
+                    title,
+                    ha="center",
+                    va="top",
+                    fontsize=7.5,
+                )
+    _save_small_png(fig, path, dpi)
     plt.close(fig)
+
+
+def _save_small_png(fig, path, dpi, colors=128):
+    """PNG with an adaptive palette of ``colors`` (shaded greys and the back-face
+    reds need few): a third of the RGB file, so the committed gallery stays small."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    img = Image.open(buf).convert("RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    img.save(path, optimize=True)
+
+
+def gallery_from_saved(out, shapes, data_dir):
+    """``--gallery-only``: the pictures again from ``OUT_meshes/<shape>/``."""
+    folder = Path(str(out) + "_meshes")
+    gal = Path(str(out) + "_gallery")
+    gal.mkdir(parents=True, exist_ok=True)
+    names = [s for s in shapes if (folder / s / "panels.json").is_file()]
+    truths = load_truths(names, data_dir)
+    for name in names:
+        gallery(gal / f"{name}.png", name, load_panels(folder / name), truths[name][0])
+        print(f"wrote {gal / (name + '.png')}", flush=True)
 
 
 # -- tables -------------------------------------------------------------------
@@ -379,32 +580,71 @@ def median(xs):
     return float(np.median(xs)) if xs else None
 
 
+def _ratio(r):
+    """Bytes of the method's output representation over the float32 cloud's:
+    ours = the model file (`save_model`), a peer = its mesh as binary PLY."""
+    out = r.get("model_bytes", r.get("output_bytes"))
+    cloud = r.get("cloud_bytes") or 12 * r["points"]
+    return None if out is None else out / cloud
+
+
+def _int(x):
+    return "-" if x is None else f"{x:,.0f}"
+
+
 def _summary(sel, methods, title):
     """Markdown summary table (medians over the shapes of ``sel``), one row per method."""
     lines = [
         f"{title}:",
         "",
-        "| method | F@0.5% | F@1% | F@2% | min F@1% | CD-L1 | NC | IoU | wt | failed | s/shape |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| method | NC | F@0.5% | F@1% | F@2% | lowest F@1% | CD-L1 | IoU | watertight "
+        "| wt & vol > 0 | control pts | bytes / cloud | failed | s/shape |",
+        "| --- |" + " --- |" * 13,
     ]
     for m in methods:
         rs = [r for r in sel if r["method"] == m]
         ok = [r for r in rs if not r.get("error")]
         if rs and not ok and all("not installed" in (r.get("error") or "") for r in rs):
-            lines.append(f"| {m} | {PEER_HINT} |" + " |" * 9)
+            lines.append(f"| {m} | {PEER_HINT} |" + " |" * 12)
             continue
         f1 = [r["fscore"]["0.01"] for r in ok]
+        ctrl = median([r.get("control_points") for r in ok])
         lines.append(
-            f"| {m} | {_fmt(median([r['fscore']['0.005'] for r in ok]))} | {_fmt(median(f1))} "
+            f"| {m} | {_fmt(median([r['normal_consistency'] for r in ok]))} "
+            f"| {_fmt(median([r['fscore']['0.005'] for r in ok]))} | {_fmt(median(f1))} "
             f"| {_fmt(median([r['fscore']['0.02'] for r in ok]))} "
             f"| {_fmt(min(f1) if f1 else None)} "
             f"| {_fmt(median([r['chamfer_l1'] for r in ok]), 4)} "
-            f"| {_fmt(median([r['normal_consistency'] for r in ok]))} "
             f"| {_fmt(median([r['iou'] for r in ok]))} "
+            f"| {sum(bool(r['watertight']) for r in ok)}/{len(rs)} "
             f"| {sum(r['watertight'] and r['positive_volume'] for r in ok)}/{len(rs)} "
+            f"| {_int(ctrl)} | {_fmt(median([_ratio(r) for r in ok]), 2)} "
             f"| {len(rs) - len(ok)} | {_fmt(median([r['seconds'] for r in ok]), 1)} |"
         )
     return lines
+
+
+def _per_shape(sel, methods, title, cell):
+    """One table: a row per shape, a column per method, ``cell(row) -> str``."""
+    by = {(r["shape"], r["method"]): r for r in sel}
+    lines = [
+        title,
+        "",
+        "| shape | " + " | ".join(methods) + " |",
+        "| --- |" + " --- |" * len(methods),
+    ]
+    for s in sorted({r["shape"] for r in sel}):
+        cells = []
+        for m in methods:
+            r = by.get((s, m))
+            if r is None:
+                cells.append("")
+            elif r.get("error"):
+                cells.append("not installed" if "not installed" in r["error"] else "fail")
+            else:
+                cells.append(cell(r))
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def markdown(rows, methods, default_mode, argv):
@@ -415,37 +655,28 @@ def markdown(rows, methods, default_mode, argv):
         "",
         "Chamfer-L1 (CD) and F-scores in units of the ground truth's bounding-box diagonal "
         "(100k samples per mesh); NC = normal consistency; IoU on 64^3 points where the truth "
-        "is watertight; wt = share of outputs that are watertight with positive volume. "
+        "is watertight; watertight = outputs that are closed 2-manifolds; wt & vol > 0 = "
+        "watertight with positive volume (a solid); control pts = the model's ring vertices "
+        "(`neusoga inspect`'s count; ours only); bytes / cloud = the output's size over the "
+        "float32 input cloud (12 bytes per point): ours = the model file `save_model` writes, "
+        "a peer = its mesh as binary PLY (12 bytes per vertex, 13 per triangle). "
         f"Default consensus: `{default_mode}`.",
         "",
     ]
     configs = sorted(
         {(r["condition"], r["points"]) for r in rows}, key=lambda c: (CONDITIONS.index(c[0]), c[1])
     )
+    ours = [m for m in methods if m in OURS]
     for cond, n in configs:
         sel = [r for r in rows if r["condition"] == cond and r["points"] == n]
-        shapes = sorted({r["shape"] for r in sel})
-        lines += [
-            f"## {cond}, {n} points: F-score@1% per shape",
-            "",
-            "| shape | " + " | ".join(methods) + " |",
-            "| --- |" + " --- |" * len(methods),
-        ]
-        by = {(r["shape"], r["method"]): r for r in sel}
-        for s in shapes:
-            cells = []
-            for m in methods:
-                r = by.get((s, m))
-                if r is None:
-                    cells.append("")
-                elif r.get("error"):
-                    cells.append("not installed" if "not installed" in r["error"] else "fail")
-                else:
-                    mark = "" if r["watertight"] and r["positive_volume"] else "*"
-                    chosen = f" ({r['chosen'][0]})" if r.get("chosen") else ""
-                    cells.append(_fmt(r["fscore"]["0.01"]) + mark + chosen)
-            lines.append(f"| {s} | " + " | ".join(cells) + " |")
-        lines += ["", "`*` = output not watertight (or not positive volume)."]
+
+        def f1(r):
+            mark = "" if r["watertight"] and r["positive_volume"] else "*"
+            chosen = f" ({r['chosen'][0]})" if r.get("chosen") else ""
+            return _fmt(r["fscore"]["0.01"]) + mark + chosen
+
+        lines += _per_shape(sel, methods, f"## {cond}, {n} points: F-score@1% per shape", f1)
+        lines += ["`*` = output not watertight (or not positive volume)."]
         if "auto" in methods:
             lines.append(
                 "`auto` = whichever of vote (v), intersection (i) and hull (h) fits the input "
@@ -461,11 +692,38 @@ def markdown(rows, methods, default_mode, argv):
                 *_summary(
                     shared,
                     methods,
-                    f"Summary over the {n_shared} shared meshes only ({cond}, {n} points; "
-                    "the issue's targets are stated on these)",
+                    f"Summary over the {n_shared} shared meshes only ({cond}, {n} points)",
                 ),
             ]
         lines.append("")
+        lines += _per_shape(
+            sel,
+            methods,
+            f"### {cond}, {n} points: normal consistency per shape",
+            lambda r: _fmt(r["normal_consistency"]),
+        )
+        lines += _per_shape(
+            sel,
+            methods,
+            f"### {cond}, {n} points: F-score@0.5% per shape",
+            lambda r: _fmt(r["fscore"]["0.005"]),
+        )
+        if ours and any("control_points" in r for r in sel):
+            lines += _per_shape(
+                [r for r in sel if r["method"] == ours[0]],
+                ["control points", "model bytes", "cloud bytes", "model / cloud"],
+                f"### {cond}, {n} points: the model (one per shape, shared by our modes)",
+                None,
+            )[:4]
+            for r in sorted(
+                (r for r in sel if r["method"] == ours[0] and "control_points" in r),
+                key=lambda r: r["shape"],
+            ):
+                lines.append(
+                    f"| {r['shape']} | {r['control_points']:,} | {r['model_bytes']:,} "
+                    f"| {r['cloud_bytes']:,} | {_ratio(r):.2f} |"
+                )
+            lines.append("")
     return "\n".join(lines) + "\n"
 
 
@@ -493,8 +751,9 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", type=int, default=256)
     ap.add_argument(
         "--peers",
-        default=",".join(("poisson", "bpa", "alpha")),
-        help="comma list of poisson, bpa, alpha (poisson adds poisson_trim), or none",
+        default=",".join(("poisson", "bpa", "alpha", "meshlib", "pml_poisson")),
+        help="comma list of poisson, bpa, alpha (Open3D; poisson adds poisson_trim), meshlib "
+        "(mrmeshpy.triangulatePointCloud), pml_poisson (MeshLab screened Poisson), or none",
     )
     ap.add_argument("--samples", type=int, default=100_000, help="metric samples per mesh")
     ap.add_argument("--backend", default="auto")
@@ -506,6 +765,16 @@ def main(argv=None) -> int:
         help="override a Params field for our runs (repeatable)",
     )
     ap.add_argument("--no-gallery", action="store_true")
+    ap.add_argument(
+        "--gallery-only",
+        action="store_true",
+        help="only draw OUT_gallery/*.png again from the meshes in OUT_meshes/ (no runs)",
+    )
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the rows OUT.json already has and run only the shapes it lacks",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "quality")
     ap.add_argument(
         "--render",
@@ -522,6 +791,10 @@ def main(argv=None) -> int:
         md = markdown(rows, methods, consensus, saved["meta"]["argv"])
         args.out.with_suffix(".md").write_text(md)
         print(f"wrote {args.out.with_suffix('.md')} from its .json", flush=True)
+        return 0
+
+    if args.gallery_only:
+        gallery_from_saved(args.out, args.shapes or all_shape_names(args.data), args.data)
         return 0
 
     from dataclasses import fields
@@ -544,7 +817,7 @@ def main(argv=None) -> int:
     for p in peers:
         peer_rows += ["poisson", "poisson_trim"] if p == "poisson" else [p]
     methods = list(OURS) + peer_rows
-    o3d = _o3d() if peers else None
+    o3d = _o3d() if any(PEER_LIBS.get(p) == "open3d" for p in peer_rows) else None
     be = get_backend(args.backend)
     shapes = args.shapes or all_shape_names(args.data)
     truths = load_truths(shapes, args.data)
@@ -554,16 +827,26 @@ def main(argv=None) -> int:
         configs += [(cond, n) for n in sizes]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     gal = Path(str(args.out) + "_gallery")
+    gal_meshes = Path(str(args.out) + "_meshes")  # the gallery's meshes (PLY), for --gallery-only
     if not args.no_gallery:
         gal.mkdir(parents=True, exist_ok=True)
     rows = []
+    if args.resume and args.out.with_suffix(".json").is_file():
+        rows = json.loads(args.out.with_suffix(".json").read_text())["rows"]
+        have = {(r["shape"], r["condition"], r["points"]) for r in rows}
+        done = [s for s in shapes if all((s, c, n) in have for c, n in configs)]
+        rows = [r for r in rows if r["shape"] in done]
+        shapes = [s for s in shapes if s not in done]
+        print(f"resume: {len(done)} shapes from {args.out.with_suffix('.json')}", flush=True)
     meta = {
         "backend": be.label,
         "grid": args.grid,
         "params": kw,
         "samples": args.samples,
         "open3d": getattr(o3d, "__version__", None),
-        "argv": argv,
+        "meshlib": _version("meshlib") if "meshlib" in peers else None,
+        "pymeshlab": _version("pymeshlab") if "pml_poisson" in peers else None,
+        "argv": [a for a in argv if a != "--resume"],
     }
     print(
         f"{len(shapes)} shapes x {len(configs)} configs, backend {be.label}, grid {args.grid}, "
@@ -573,7 +856,6 @@ def main(argv=None) -> int:
     for name in shapes:
         truth, inside = truths[name]
         ts = sample_with_normals(truth, args.samples, seed=0)
-        lo, hi = truth.bounds
         for cond, n in configs:
             pts = make_points(truth, n, cond, seed=0)
             try:
@@ -582,8 +864,9 @@ def main(argv=None) -> int:
             except Exception as exc:  # a failed run is a result, not a crash of the bench
                 traceback.print_exc()
                 res = {m: (None, 0.0, f"{type(exc).__name__}: {exc}") for m in OURS}
-                chosen = None
+                chosen, model = None, None
             res.update(run_peers_isolated(pts, peer_rows, o3d) if peers else {})
+            compact = None if model is None else model.metadata.get("bench_compactness")
             for m in methods:
                 mesh, secs, err = res.get(m, (None, 0.0, "not run"))
                 row = {
@@ -596,6 +879,8 @@ def main(argv=None) -> int:
                 }
                 if m == "auto" and chosen:
                     row["chosen"] = chosen
+                if m in OURS and compact:
+                    row.update(compact)
                 if err is not None and mesh is None:
                     row.update(
                         error=err,
@@ -607,7 +892,9 @@ def main(argv=None) -> int:
                     met = compare_meshes(
                         mesh, truth, samples=args.samples, truth_samples=ts, truth_inside=inside
                     )
-                    row.update(met, faces=len(mesh.faces))
+                    row.update(met, faces=len(mesh.faces), vertices=len(mesh.vertices))
+                    if m not in OURS:  # the peer's representation is its mesh (binary PLY)
+                        row["output_bytes"] = 12 * len(mesh.vertices) + 13 * len(mesh.faces)
                 rows.append(row)
                 print(
                     f"{name:>16} {cond:>10} {n:>7} {m:>13}: F@1% "
@@ -615,40 +902,23 @@ def main(argv=None) -> int:
                     f"wt {row['watertight']}  {secs:.1f}s {row.get('error') or ''}",
                     flush=True,
                 )
-            if not args.no_gallery and cond == "clean" and n == max(args.points):
-                ok = [
+            if cond == "clean" and n == max(args.points):
+                sel = [
                     r
                     for r in rows
-                    if r["shape"] == name
-                    and r["condition"] == cond
-                    and r["points"] == n
-                    and r["method"] in peer_rows
-                    and not r.get("error")
+                    if r["shape"] == name and r["condition"] == cond and r["points"] == n
                 ]
-                panels = [(f"ours ({params.consensus})", res[params.consensus][0])]
-                if ok:
-                    best = max(ok, key=lambda r: r["fscore"]["0.01"])
-                    panels.append(
-                        (
-                            f"best peer: {best['method']} (F@1% {best['fscore']['0.01']:.3f})",
-                            res[best["method"]][0],
-                        )
-                    )
-                mine = next(
-                    r
-                    for r in rows
-                    if r["shape"] == name
-                    and r["condition"] == cond
-                    and r["points"] == n
-                    and r["method"] == params.consensus
-                )
-                panels[0] = (panels[0][0] + f" F@1% {mine['fscore']['0.01']:.3f}", panels[0][1])
                 try:
-                    gallery(gal / f"{name}.png", name, pts, panels, lo, hi)
+                    panels = gallery_panels(sel, res, params.consensus, peer_rows)
+                    save_panels(gal_meshes / name, panels)
+                    if not args.no_gallery:
+                        gallery(gal / f"{name}.png", name, panels, truth)
                 except Exception:
                     traceback.print_exc()
         args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-        args.out.with_suffix(".md").write_text(markdown(rows, methods, params.consensus, argv))
+        args.out.with_suffix(".md").write_text(
+            markdown(rows, methods, params.consensus, meta["argv"])
+        )
     print(f"wrote {args.out.with_suffix('.md')} and .json", flush=True)
     return 0
 
