@@ -24,15 +24,26 @@ the input points, from the same parts; its time includes meshing and scoring
 both) and the peers: Open3D screened Poisson (depth 8, normals estimated from 30 neighbours
 and oriented with ``orient_normals_consistent_tangent_plane(15)``), the same
 with the vertices of the lowest 5% Poisson density removed, ball pivoting
-(radii 1, 2, 4 x the mean neighbour spacing) and the alpha shape (alpha = 4 x
-the mean neighbour spacing).  Missing Open3D -> the peer rows say
-"not installed" with the install hint.
+(radii 1, 2, 4 x the mean neighbour spacing), the alpha shape (alpha = 4 x
+the mean neighbour spacing), meshlib's normal-free local triangulation
+(``mrmeshpy.triangulatePointCloud``, default parameters) and MeshLab's screened
+Poisson through pymeshlab (depth 8, one thread, on MeshLab's own normals:
+``compute_normal_for_point_clouds`` with 10 neighbours, its graph-propagated
+orientation, the global sign flipped when most normals point at the centroid).
+The peers run in a spawned child process (a crash costs that shape's peer rows).
+A missing library -> its peer rows say "not installed" with the install hint.
 
 Metrics: neusoga_warp.metrics (Chamfer-L1 and F-scores in units of the
 ground truth's bbox diagonal, 100k samples per mesh; IoU on 64^3 points
-where the ground truth is watertight).  Output: ``OUT.md`` (tables),
-``OUT.json`` (every row; rewritten after each shape, so a partial run keeps
-its results) and ``OUT_gallery/<shape>.png`` (input, ours, best peer).
+where the ground truth is watertight), watertight and positive volume; for
+ours also the model's control points (``neusoga inspect``'s count) and the
+bytes of the model file against the float32 cloud (12 bytes per point).
+Output: ``OUT.md`` (tables), ``OUT.json`` (every row; rewritten after each
+shape, so a partial run keeps its results; ``--resume`` goes on from it),
+``OUT_meshes/<shape>/`` (the gallery's meshes, PLY, not committed) and
+``OUT_gallery/<shape>.png``: shaded renders (``neusoga_warp.render``) of ours,
+the best peer by F@1% and the truth, one camera, from two sides
+(``--gallery-only`` draws them again from ``OUT_meshes``).
 """
 
 from __future__ import annotations

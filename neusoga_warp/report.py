@@ -3,8 +3,10 @@
     neusoga report cloud.ply -o report.png          # or: mesh.stl --sample 10000
 
 Panels: the input points; the three view contours (side, front, top); the
-coarse hull (Phase I); a few slice contours per axis with their control
-polygons (vertices as dots); the final mesh.  Where a reconstruction went
+coarse hull (Phase I) and the final mesh as shaded pictures
+(`neusoga_warp.render`: flat Lambert shading under one camera, so voxel
+terraces and pits show; back faces reddish, so holes show); a few slice
+contours per axis with their control polygons (vertices as dots).  Where a reconstruction went
 wrong, the view or slice that caused it is usually visible at a glance: a
 ring that did not close, a missing slice, a view that filled a true hole.
 
@@ -62,29 +64,20 @@ def _plane_axes(ax, a, title):
     ax.grid(alpha=0.2)
 
 
-def _shaded(ax, mesh, title, lo, hi, model=None):
-    from .metrics import sample_with_normals
+def _shaded(ax, mesh, title, lo, hi, size=480):
+    """The mesh as a shaded picture (`neusoga_warp.render`: z-buffered, flat
+    Lambert shading, so voxel terraces and pits show; back faces reddish, so
+    holes show); the camera fits the box (lo, hi).  Returns the image or None."""
+    from .render import render_mesh
 
+    ax.set_axis_off()
     if mesh is None or len(mesh.faces) == 0:
         ax.set_title(title + " (no surface)", fontsize=9)
-        ax.set_axis_off()
-        return
-    p, n = sample_with_normals(mesh, 30000, seed=0)
-    light = np.array([0.4, -0.5, 0.77])
-    light /= np.linalg.norm(light)
-    ax.scatter(
-        p[:, 0],
-        p[:, 1],
-        p[:, 2],
-        s=0.5,
-        c=0.25 + 0.75 * np.abs(n @ light),
-        cmap="gray",
-        vmin=0,
-        vmax=1,
-        depthshade=False,
-        linewidths=0,
-    )
-    _box3d(ax, title, lo, hi)
+        return None
+    img = render_mesh(mesh, size=size, azim=-60, elev=25, box=(lo, hi))
+    ax.imshow(img, interpolation="nearest")
+    ax.set_title(title, fontsize=9)
+    return img
 
 
 def _box3d(ax, title, lo, hi):
@@ -119,7 +112,8 @@ def make_report(
 ) -> dict:
     """Reconstruct ``points`` and write the figure to ``output`` (PNG, PDF or SVG).
 
-    Returns a dict of what was drawn (mode, grid, faces, watertight).
+    Returns a dict of what was drawn (mode, grid, faces, watertight, and the
+    share of the final picture's pixels showing back faces).
     """
     plt = _pyplot()
     from . import reference as ref
@@ -156,12 +150,10 @@ def make_report(
     sub = points[np.random.default_rng(0).permutation(len(points))[:10000]]
     ax.scatter(sub[:, 0], sub[:, 1], sub[:, 2], s=0.6, c=sub[:, 2], cmap="viridis", linewidths=0)
     _box3d(ax, f"input: {len(points)} points", lo, hi)
-    _shaded(
-        fig.add_subplot(3, 3, 2, projection="3d"), hull, "coarse hull (Phase I: views only)", lo, hi
-    )
+    _shaded(fig.add_subplot(3, 3, 2), hull, "coarse hull (Phase I: views only)", lo, hi)
     wt = bool(final is not None and final.is_watertight)
-    _shaded(
-        fig.add_subplot(3, 3, 3, projection="3d"),
+    img = _shaded(
+        fig.add_subplot(3, 3, 3),
         final,
         f"final mesh ({mode}{' (auto)' if params.consensus == 'auto' else ''}; "
         f"{'watertight' if wt else 'NOT watertight'})",
@@ -222,4 +214,19 @@ def make_report(
         "grid": grid,
         "faces": 0 if final is None else len(final.faces),
         "watertight": wt,
+        # share of the final mesh's picture that shows back faces (holes, inside out)
+        "back_face_pixels": _back_share(img),
     }
+
+
+def _back_share(img) -> float | None:
+    """Share of the covered pixels drawn in the renderer's back-face colour."""
+    if img is None:
+        return None
+    from .render import BACKGROUND
+
+    px = img.reshape(-1, 3).astype(np.int64)
+    bg = np.rint(np.asarray(BACKGROUND) * 255).astype(np.int64)
+    hit = np.any(px != bg, axis=1)
+    red = (px[:, 0] > px[:, 2] + 40) & hit  # back colour (0.9, 0.35, 0.3): red >> blue
+    return float(red.sum() / max(hit.sum(), 1))

@@ -23,6 +23,19 @@ def test_report_png(tmp_path):
     assert out.stat().st_size > 10_000
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert info["watertight"] and info["faces"] > 0
+    # the final mesh is drawn shaded: a closed outward-oriented surface shows no
+    # back face (reddish) pixels, up to ties on the silhouette (0.5%)
+    assert info["back_face_pixels"] is not None and info["back_face_pixels"] < 0.005
+
+
+def test_back_share_counts_the_back_colour():
+    from neusoga_warp.render import BACK_COLOR, FRONT_COLOR
+    from neusoga_warp.report import _back_share
+
+    img = np.full((10, 10, 3), 255, np.uint8)  # background
+    img[:4] = np.rint(np.asarray(FRONT_COLOR) * 200).astype(np.uint8)  # 40 front pixels
+    img[4:5] = np.rint(np.asarray(BACK_COLOR) * 200).astype(np.uint8)  # 10 back pixels
+    np.testing.assert_allclose(_back_share(img), 10 / 50, atol=1e-12)  # exact count
 
 
 def test_pick_slices_spread():
