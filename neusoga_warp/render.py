@@ -29,6 +29,7 @@ is lit with its flipped normal in ``back_color`` (reddish).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -314,3 +315,43 @@ def side_by_side(
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def main(argv=None) -> int:
+    """``python -m neusoga_warp.render A.ply B.ply ... -o cmp.png``: the meshes
+    side by side under one camera (the union of their boxes)."""
+    import argparse
+
+    import trimesh
+
+    ap = argparse.ArgumentParser(prog="python -m neusoga_warp.render", description=main.__doc__)
+    ap.add_argument("meshes", nargs="+", type=Path)
+    ap.add_argument("-o", "--output", type=Path, required=True)
+    ap.add_argument("--size", type=int, default=400)
+    ap.add_argument("--azim", type=float, nargs="+", default=[-60.0])
+    ap.add_argument("--elev", type=float, default=25.0)
+    ap.add_argument("--up", choices=("x", "y", "z"), default="z")
+    ap.add_argument("--shading", choices=("face", "smooth"), default="face")
+    args = ap.parse_args(argv)
+    meshes = {}
+    for p in args.meshes:
+        try:
+            m = trimesh.load(p, force="mesh", process=False)
+        except Exception as exc:
+            print(f"neusoga: error: cannot read {p}: {exc}", file=sys.stderr)
+            return 2
+        meshes[p.name] = m
+    side_by_side(
+        meshes,
+        args.output,
+        size=args.size,
+        views=[(a, args.elev) for a in args.azim],
+        shading=args.shading,
+        up=args.up,
+    )
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

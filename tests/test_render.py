@@ -168,3 +168,19 @@ def test_up_axis_turns_the_picture_upright():
         assert (h, w) == ((80, 10) if tall else (10, 80))
     with pytest.raises(ValueError, match="up"):
         render_mesh(post, up="w")
+
+
+def test_module_cli(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    from neusoga_warp.render import main
+
+    a, b = tmp_path / "a.ply", tmp_path / "b.ply"
+    cube().export(a)
+    cube(0.5).export(b)
+    out = tmp_path / "cmp.png"
+    assert main([str(a), str(b), "-o", str(out), "--size", "64", "--azim", "-60", "120"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main([str(tmp_path / "missing.ply"), "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("neusoga: error:")
+    assert not (tmp_path / "x.png").exists()
