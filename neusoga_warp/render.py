@@ -141,7 +141,11 @@ def rasterize(v, f, cam: Camera):
     y0 = np.clip(np.ceil(y.min(axis=1) - 0.5), 0, H).astype(np.int64)
     y1 = np.clip(np.floor(y.max(axis=1) - 0.5), -1, H - 1).astype(np.int64)
     keep = (np.abs(area2) > 1e-12) & (x1 >= x0) & (y1 >= y0)
-    ids = np.nonzero(keep)[0]
+    # only triangles that hold a pixel centre go on (most of a fine mesh does not)
+    fid = np.nonzero(keep)[0]
+    x, y, z, area2 = x[fid], y[fid], z[fid], area2[fid]
+    x0, x1, y0, y1 = x0[fid], x1[fid], y0[fid], y1[fid]
+    ids = np.arange(len(fid))
     # barycentric weight k of a point (px, py): (A_k px + B_k py + C_k) / area2, from the
     # edge opposite vertex k
     i1, i2 = [1, 2, 0], [2, 0, 1]
@@ -152,7 +156,7 @@ def rasterize(v, f, cam: Camera):
     zbuf = np.full(H * W, -np.inf)
     fbuf = np.full(H * W, -1, dtype=np.int64)
     bary = np.zeros((H * W, 3))
-    side = np.maximum(x1 - x0, y1 - y0)[ids] + 1
+    side = np.maximum(x1 - x0, y1 - y0) + 1
     # buckets of triangles whose pixel box fits in k x k, k = 1, 2, 4, ...
     kb = np.maximum(np.ceil(np.log2(np.maximum(side, 1))).astype(np.int64), 0)
     for b in np.unique(kb):
@@ -181,6 +185,7 @@ def rasterize(v, f, cam: Camera):
             win = depth > zbuf[pix]
             pix = pix[win]
             zbuf[pix], fbuf[pix], bary[pix] = depth[win], tt[win], w[win]
+    fbuf = np.where(fbuf >= 0, fid[np.maximum(fbuf, 0)], -1)
     return fbuf.reshape(H, W), bary.reshape(H, W, 3)
 
 
