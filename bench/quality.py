@@ -658,6 +658,42 @@ def _per_shape(sel, methods, title, cell):
     return [*lines, ""]
 
 
+def _targets(sel, mode="auto", peer="poisson"):
+    """Issue 14's targets for our default (``mode``) over the shapes of ``sel``:
+    [(target, value, met)], or [] when a needed row is missing."""
+    ours = [r for r in sel if r["method"] == mode]
+    ref = [r for r in sel if r["method"] == peer and not r.get("error")]
+    if not ours or not ref:
+        return []
+    ok = [r for r in ours if not r.get("error")]
+    nc = median([r["normal_consistency"] for r in ok])
+    f05 = median([r["fscore"]["0.005"] for r in ok])
+    f05p = median([r["fscore"]["0.005"] for r in ref])
+    f1 = [r["fscore"]["0.01"] for r in ok]
+    solid = sum(r["watertight"] and r["positive_volume"] for r in ok)
+    ctrl = median([r.get("control_points") for r in ok])
+    ratio = [_ratio(r) for r in ok if "model_bytes" in r]
+    out = [
+        ("median NC >= 0.95", _fmt(nc), nc is not None and nc >= 0.95),
+        (
+            f"median F@0.5% >= {peer}'s ({_fmt(f05p)})",
+            _fmt(f05),
+            f05 is not None and f05p is not None and f05 >= f05p,
+        ),
+        ("median F@1% >= 0.996", _fmt(median(f1)), bool(f1) and median(f1) >= 0.996),
+        ("lowest F@1% >= 0.85", _fmt(min(f1) if f1 else None), bool(f1) and min(f1) >= 0.85),
+        ("every output a solid", f"{solid}/{len(ours)}", solid == len(ours)),
+        ("median control points <= 2,000", _int(ctrl), ctrl is not None and ctrl <= 2000),
+        (
+            "model file < float32 cloud (every shape)",
+            f"median {_fmt(median(ratio), 2)} x, "
+            f"largest {_fmt(max(ratio) if ratio else None, 2)} x",
+            bool(ratio) and max(ratio) < 1,
+        ),
+    ]
+    return out
+
+
 def markdown(rows, methods, default_mode, argv):
     lines = [
         "# Reconstruction quality",
@@ -707,6 +743,16 @@ def markdown(rows, methods, default_mode, argv):
                 ),
             ]
         lines.append("")
+        tg = _targets(sel)
+        if tg:
+            lines += [
+                f"Issue 14's targets for `auto` ({cond}, {n} points, all shapes):",
+                "",
+                "| target | value | met |",
+                "| --- | --- | --- |",
+                *(f"| {t} | {v} | {'yes' if ok else 'no'} |" for t, v, ok in tg),
+                "",
+            ]
         lines += _per_shape(
             sel,
             methods,
