@@ -227,13 +227,13 @@ def run_ours(points, grid, params, backend):
 
 
 def model_compactness(model, n_points):
-    """Control points (``neusoga_warp.summary``'s count: every ring vertex of the
+    """Control points (``neusoga_warp.tools.summary``'s count: every ring vertex of the
     views and slices) and the size of the model file `save_model` writes, against
     the float32 cloud (12 bytes per point)."""
     import tempfile
 
     from neusoga_warp.model import save_model
-    from neusoga_warp.summary import POINT_BYTES, summarize
+    from neusoga_warp.tools.summary import POINT_BYTES, summarize
 
     with tempfile.TemporaryDirectory() as d:
         path = save_model(model, Path(d) / "model.json")

@@ -290,7 +290,7 @@ def digest(model: Model) -> str:
     """A content digest of everything a backend reads from a model.
 
     Rings, stack positions and spacing, and the parameters: a model edited in
-    place (`neusoga_warp.edit` or by hand) gets a new digest, so a backend's
+    place (`neusoga_warp.tools.edit` or by hand) gets a new digest, so a backend's
     cached tables cannot go stale.  About 2 ms for a model of ~500 sheets.
     """
     h = hashlib.blake2b(digest_size=16)
