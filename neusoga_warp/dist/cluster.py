@@ -95,7 +95,7 @@ def connect(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=":0" if has_dashboard() else None,
+        dashboard_address=":0",  # a free port: never clashes with another cluster
         silence_logs=logging.ERROR,
         env=worker_env(n),
     )
