@@ -194,6 +194,10 @@ def cmd_evaluate(args) -> int:
     from .progress import Progress
 
     out = Path(args.output)
+    if out.suffix.lower() == ".zarr":  # bricked on Dask (the [dist] extra)
+        from .cli_dist import evaluate_zarr
+
+        return evaluate_zarr(args)
     _check_output(out, MESH_FORMATS | {".npy"}, "output")
     model = load_model(args.model)
     if args.consensus:
@@ -302,8 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
         "-o",
         "--output",
         required=True,
-        help="mesh (.ply .stl .obj .off .glb) "
-        "or field volume (.npy, float32 [x, y, z], memory-mapped)",
+        help="mesh (.ply .stl .obj .off .glb), field volume (.npy, float32 [x, y, z], "
+        "memory-mapped) or bricked field store (.zarr, on Dask: the [dist] extra)",
     )
     p.add_argument("--grid", type=int, default=256, help="grid resolution G (default: 256)")
     p.add_argument(
@@ -321,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_backends)
 
-    for modname in ("cli_model", "cli_extra", "cli_bench"):
+    for modname in ("cli_model", "cli_extra", "cli_bench", "cli_dist"):
         try:
             mod = __import__(f"neusoga_warp.{modname}", fromlist=["register"])
         except ImportError as exc:

@@ -198,24 +198,22 @@ def test_batch_survives_a_killed_worker(tmp_path):
         killed = None
         deadline = time.monotonic() + 60
         while killed is None and time.monotonic() < deadline:
-            busy = {w: ks for w, ks in c.processing().items() if ks}
-            if busy:
-                addr, keys = next(iter(busy.items()))
-                pid = c.run(os.getpid, workers=[addr])[addr]
-                os.kill(pid, signal.SIGKILL)
-                killed = (pid, list(keys))
+            for pid, running in c.run(_pid_and_running).values():
+                if running:  # mid-shape: SIGKILL it, no chance to clean up
+                    os.kill(pid, signal.SIGKILL)
+                    killed = (pid, running)
+                    break
             else:
                 time.sleep(0.05)
         assert killed is not None, "no task was running to kill"
         th.join(BATCH_TIMEOUT)
         assert not th.is_alive(), "the batch did not finish after a worker was killed"
+        c.wait_for_workers(2, timeout=120)  # the nanny started a new worker process
+        assert killed[0] not in c.run(os.getpid).values()
     assert "exc" not in result, result.get("exc")
     res = result["res"]
     assert [r["input"] for r in res.rows] == [str(p) for p in ins]
     assert all(r["error"] is None and r["watertight"] for r in res.rows), res.rows
-    # the shape the dead worker held was finished by another process
-    k = int(killed[1][0].rsplit("-", 1)[1])
-    assert res.rows[k]["worker"].split(":")[-1] != str(killed[0])
     rows = _manifest(out)
     assert len(rows) == len(ins) and len({r["input"] for r in rows}) == len(ins)
     # no temporary output a killed write may have left
@@ -223,6 +221,10 @@ def test_batch_survives_a_killed_worker(tmp_path):
     assert sorted(leftovers) == sorted(
         [f"{p.stem}.ply" for p in ins] + [f"{p.stem}.json" for p in ins]
     )
+
+
+def _pid_and_running(dask_worker):
+    return os.getpid(), [ts.key for ts in dask_worker.state.executing]
 
 
 def test_batch_bad_arguments(tmp_path):
@@ -233,3 +235,70 @@ def test_batch_bad_arguments(tmp_path):
     with pytest.raises(NeusogaError, match="not a folder of ground-truth"):
         (tmp_path / "a.npy").write_bytes(b"")
         run_batch([tmp_path / "a.npy"], tmp_path / "o", metrics=tmp_path / "none")
+
+
+def test_cli_batch_evaluate_zarr_mesh(client, tmp_path, capsys):
+    """The three commands against the module's cluster (--scheduler ADDRESS)."""
+    import trimesh
+
+    from neusoga_warp.cli import main
+
+    addr = client.scheduler.address
+    ins = _clouds(tmp_path, ["torus", "box"])
+    out = tmp_path / "out"
+    small = ["--grid", str(GRID), "--raster", "64", "--slices", "16", "--consensus", "vote"]
+    assert main(["batch", *map(str, ins), "-o", str(out), "--scheduler", addr, *small]) == 0
+    table = capsys.readouterr().out
+    assert "shapes 2: 2 ok, 0 failed" in table
+    rows = _manifest(out)
+    assert [r["consensus"] for r in rows] == ["vote", "vote"]
+
+    field = tmp_path / "torus.zarr"
+    model = out / "models" / "torus.json"
+    argv = ["evaluate", str(model), "--grid", "40", "-o", str(field), "--brick", "16"]
+    assert main([*argv, "--scheduler", addr]) == 0
+    mesh = tmp_path / "torus.ply"
+    assert main(["mesh", str(field), "-o", str(mesh), "--scheduler", addr]) == 0
+    m = trimesh.load(mesh, process=False)
+    assert m.is_watertight and m.volume > 0
+    # the same surface as the one-block mesh of the same model at the same grid
+    ref = tmp_path / "ref.ply"
+    assert main(["evaluate", str(model), "--grid", "40", "-o", str(ref)]) == 0
+    r = trimesh.load(ref, process=False)
+    assert len(m.faces) == len(r.faces)
+    np.testing.assert_allclose(m.volume, r.volume, rtol=1e-6)  # float32 vertex rounding only
+    capsys.readouterr()
+
+    # a failing shape: exit status 3, the batch still wrote its row
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("1 2\n")
+    assert main(["batch", str(bad), "-o", str(tmp_path / "o2"), "--scheduler", addr, "-q"]) == 3
+    assert "expected at least 3 numbers" in _manifest(tmp_path / "o2")[0]["error"]
+    # user errors: one line, exit 2
+    assert main(["mesh", str(tmp_path / "none.zarr"), "-o", str(tmp_path / "x.ply")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("neusoga: error: cannot read")
+    assert not (tmp_path / "x.ply").exists()
+
+
+def test_cli_without_dist_extra(tmp_path):
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for argv in (
+        ["batch", "x.ply", "-o", str(tmp_path / "o")],
+        ["evaluate", "m.json", "-o", str(tmp_path / "f.zarr")],
+        ["mesh", str(tmp_path / "f.zarr"), "-o", str(tmp_path / "m.ply")],
+    ):
+        code = (
+            f"import sys; sys.modules['distributed'] = None; sys.path.insert(0, {root!r}); "
+            f"from neusoga_warp.cli import main; raise SystemExit(main({argv!r}))"
+        )
+        r = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+        )
+        assert r.returncode == 2, (argv, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and 'pip install "neusoga-warp[dist]"' in lines[0], r.stderr
+    assert not list(tmp_path.iterdir())

@@ -345,7 +345,7 @@ class BatchResult:
             f"shapes {s['shapes']}: {s['ok']} ok, {s['failed']} failed, "
             f"{s['skipped']} skipped (complete from an earlier run)",
             f"ran {s['ran']} in {s['wall_seconds']:.1f} s: {s['shapes_per_minute']:.2f} shapes/min "
-            f"on {s['workers']} workers",
+            f"on {s['workers']} workers (+ {s.get('startup_seconds', 0):.1f} s cluster start)",
         ]
         if s["median_seconds"] is not None:
             lines.append(
@@ -631,10 +631,11 @@ def run_batch(
             c.register_plugin(_warm_plugin(backend, device), name=f"neusoga-warm-{run}")
             n_workers = len(c.nthreads())
             keys = [f"neusoga-shape-{run}-{k}" for k in range(len(tasks))]
+            t_submit = time.perf_counter()  # after the cluster started and warmed up
             futs = c.map(process_shape, tasks, key=keys, pure=False)
             task_of = {f.key: t for f, t in zip(futs, tasks, strict=True)}
             fd = os.open(manifest, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
-            bar.t0 = time.perf_counter()
+            bar.t0 = t_submit
             try:
                 for fut in as_completed(futs):
                     try:
@@ -665,7 +666,9 @@ def run_batch(
                     except Exception:
                         pass
         _remove_stale_temps(out_dir, ids)
-    wall = time.perf_counter() - t0
+    t_end = time.perf_counter()
+    startup = (t_submit - t0) if tasks else 0.0
+    wall = (t_end - t_submit) if tasks else 0.0
     bar.show(final=True)
     rows = [rows_by_input[str(p)] for p in paths]
     # one row per input: the newest; inputs of earlier batches stay
@@ -674,6 +677,7 @@ def run_batch(
     kept = list({r["input"]: r for r in kept}.values())
     atomic_write_text(manifest, "".join(json.dumps(r) + "\n" for r in kept + rows))
     summary = _summarize(rows, new_rows, skipped, wall, n_workers)
+    summary["startup_seconds"] = startup  # cluster start, worker warm-up (not in the rate)
     summary["config"] = config
     atomic_write_text(out_dir / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return BatchResult(rows, summary, out_dir, manifest, new_rows)

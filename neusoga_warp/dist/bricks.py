@@ -284,7 +284,7 @@ def evaluate_to_zarr(
 
     from .cluster import connect
 
-    path = Path(path)
+    path = Path(os.path.abspath(path))  # workers write there: no relative path
     if path.suffix.lower() != ".zarr":
         raise NeusogaError(f"a bricked field is written to a .zarr folder, got {path}")
     brick = _check_brick(brick)
