@@ -10,21 +10,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .cli import _add_backend_args as add_backend_args
-from .cli import _add_param_args as add_param_args
-from .cli import _check_output as check_output
-from .cli import _log as log
-from .cli import _params_from as params_from
-from .errors import NeusogaError
-from .model import Params
-
-
-def add_consensus(p, *, auto: bool, default, help: str) -> None:
-    modes = ["vote", "intersection", "hull"] + (["auto"] if auto else [])
-    p.add_argument(
-        "--consensus", default=default, choices=modes, help=f"{help} (default: {default})"
-    )
-
+from ..errors import NeusogaError
+from ..model import Params
+from .options import (
+    add_backend_args,
+    add_consensus,
+    add_param_args,
+    check_output,
+    log,
+    params_from,
+)
 
 #: exit status of a batch that ran but in which some shapes failed
 EXIT_SHAPES_FAILED = 3
@@ -106,9 +101,6 @@ def register(sub) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="no messages")
     p.set_defaults(func=cmd_mesh)
 
-    # evaluate -o F.zarr: its options (the command dispatches .zarr to `evaluate_zarr`)
-    add_evaluate_args(sub.choices["evaluate"])
-
 
 def add_evaluate_args(p) -> None:
     """The options ``evaluate -o F.zarr`` adds (called by the evaluate command's parser)."""
@@ -122,7 +114,7 @@ def add_evaluate_args(p) -> None:
 
 
 def cmd_batch(args) -> int:
-    from .dist.batch import run_batch
+    from ..dist.batch import run_batch
 
     params = params_from(args, args.consensus)
     res = run_batch(
@@ -150,12 +142,12 @@ def cmd_batch(args) -> int:
 
 def evaluate_zarr(args) -> int:
     """``evaluate MODEL.json -o F.zarr``: the field brick by brick on Dask into a Zarr store."""
-    from .dist import require_dist
+    from ..dist import require_dist
 
     require_dist("a .zarr output")
-    from .dist.bricks import evaluate_to_zarr
-    from .grid import GridSpec, parse_memory
-    from .model import load_model
+    from ..dist.bricks import evaluate_to_zarr
+    from ..grid import GridSpec, parse_memory
+    from ..model import load_model
 
     model = load_model(args.model)
     if args.consensus:
@@ -184,9 +176,9 @@ def evaluate_zarr(args) -> int:
 
 
 def cmd_mesh(args) -> int:
-    from .dist import require_dist
-    from .dist.bricks import mesh_zarr
-    from .mesh import MESH_FORMATS, export_mesh, mesh_stats
+    from ..dist import require_dist
+    from ..dist.bricks import mesh_zarr
+    from ..mesh import MESH_FORMATS, export_mesh, mesh_stats
 
     out = Path(args.output)
     check_output(out, MESH_FORMATS, "mesh")
