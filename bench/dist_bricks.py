@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -59,6 +60,7 @@ def main(argv=None) -> int:
         "brick": args.brick,
         "workers": args.workers,
         "note": "2-core machine shared with other jobs while measured",
+        "load_average_at_start": os.getloadavg(),
     }
     try:
         with connect(workers=args.workers, log=lambda m: print(m, file=sys.stderr)) as c:
@@ -99,6 +101,7 @@ def main(argv=None) -> int:
         scale = (2048 / args.grid) ** 3
         ev = result["evaluate"]
         result["disk_free_bytes"] = du.free
+        result["load_average_at_end"] = os.getloadavg()
         result["projection_2048"] = {
             "raw_bytes": 4 * 2048**3,
             "bytes_at_most": ev["bytes"] * scale,

@@ -18,6 +18,7 @@ from .options import (
     add_param_args,
     check_output,
     log,
+    memory,
     params_from,
 )
 
@@ -131,6 +132,7 @@ def cmd_batch(args) -> int:
         metrics=args.metrics,
         metric_samples=args.metric_samples,
         mesh_format=args.format,
+        max_memory=memory(args),
         progress=False if args.quiet else None,
         log=None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True)),
     )
@@ -145,8 +147,8 @@ def evaluate_zarr(args) -> int:
     from ..dist import require_dist
 
     require_dist("a .zarr output")
-    from ..dist.bricks import evaluate_to_zarr
-    from ..grid import GridSpec, parse_memory
+    from ..dist.bricks import BRICK_MEMORY, evaluate_to_zarr
+    from ..grid import GridSpec
     from ..model import load_model
 
     model = load_model(args.model)
@@ -161,7 +163,7 @@ def evaluate_zarr(args) -> int:
         brick=args.brick,
         backend=args.backend,
         device=args.device,
-        max_memory=parse_memory(args.max_memory) if args.max_memory else None,
+        max_memory=memory(args) or BRICK_MEMORY,  # per brick
         scheduler=args.scheduler,
         workers=args.workers,
         log=None if args.quiet else (lambda m: log(args, m)),

@@ -265,6 +265,7 @@ def _reconstruct_into(task: dict, row: dict) -> None:
         backend=task["backend"],
         device=task["device"],
         workers=1,
+        max_memory=task.get("max_memory"),
         show_progress=False,
     )
     row["consensus"] = res.model.params.consensus
@@ -536,6 +537,7 @@ def run_batch(
     metrics: str | os.PathLike | None = None,
     metric_samples: int = DEFAULT_METRIC_SAMPLES,
     mesh_format: str = ".ply",
+    max_memory: int | None = None,
     progress: bool | None = None,
     stream=None,
     log=None,
@@ -549,6 +551,7 @@ def run_batch(
     out_dir : folder for meshes/, models/, manifest.jsonl and summary.json (created)
     sample : surface points sampled from mesh inputs (``--sample``)
     params : Params (defaults when None); grid : output grid resolution G
+    max_memory : working-memory budget of each shape's field and mesh (bytes)
     scheduler : address of a running Dask scheduler (default ``DASK_SCHEDULER_ADDRESS``,
         else an in-process LocalCluster of ``workers`` processes); or pass ``client``
     metrics : folder of ground-truth meshes matched by stem, or ``"self"``
@@ -616,6 +619,7 @@ def run_batch(
                 "truth": truth,
                 "truth_error": terr,
                 "metric_samples": metric_samples,
+                "max_memory": max_memory,
             }
         )
     skipped = len(paths) - len(tasks)
