@@ -32,7 +32,7 @@ the same samples with the same local indices, so shared vertices come out
 bit-identical and are welded by exact position -- crack-free and watertight.
 The welded mesh has the one-block mesh's vertices and faces; positions
 differ from it only by the float32 rounding of scikit-image's vertex
-coordinates at different index offsets (< 1e-5 cell at 1024^3).
+coordinates at different index offsets (tests: within 1e-6 of the model scale).
 """
 
 from __future__ import annotations
