@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..errors import NeusogaError
 from ..model import Params
+from . import dist
 from .options import (
     add_backend_args,
     add_consensus,
@@ -66,12 +67,13 @@ def register(sub) -> None:
         "-o",
         "--output",
         required=True,
-        help="mesh (.ply .stl .obj .off .glb) "
-        "or field volume (.npy, float32 [x, y, z], memory-mapped)",
+        help="mesh (.ply .stl .obj .off .glb), field volume (.npy, float32 [x, y, z], "
+        "memory-mapped) or bricked field store (.zarr, on Dask: the [dist] extra)",
     )
     p.add_argument("--grid", type=int, default=256, help="grid resolution G (default: 256)")
     add_consensus(p, auto=False, default=None, help="override the model's consensus mode")
     add_backend_args(p)
+    dist.add_evaluate_args(p)  # --brick, --scheduler, --workers of a .zarr output
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -154,6 +156,8 @@ def cmd_evaluate(args) -> int:
     from ..progress import Progress
 
     out = Path(args.output)
+    if out.suffix.lower() == ".zarr":  # bricked on Dask (cli/dist.py)
+        return dist.evaluate_zarr(args)
     check_output(out, MESH_FORMATS | {".npy"}, "output")
     model = load_model(args.model)
     if args.consensus:
