@@ -16,13 +16,26 @@ def sphere_points(n=3000):
 
 def test_report_png(tmp_path):
     pytest.importorskip("matplotlib")
-    from neusoga_warp.report import make_report
+    from neusoga_warp.tools.report import make_report
 
     out = tmp_path / "r.png"
     info = make_report(sphere_points(), out, grid=32, backend="numpy")
     assert out.stat().st_size > 10_000
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert info["watertight"] and info["faces"] > 0
+    # the final mesh is drawn shaded: a closed outward-oriented surface shows no
+    # back face (reddish) pixels, up to ties on the silhouette (0.5%)
+    assert info["back_face_pixels"] is not None and info["back_face_pixels"] < 0.005
+
+
+def test_back_share_counts_the_back_colour():
+    from neusoga_warp.render import BACK_COLOR, FRONT_COLOR
+    from neusoga_warp.tools.report import _back_share
+
+    img = np.full((10, 10, 3), 255, np.uint8)  # background
+    img[:4] = np.rint(np.asarray(FRONT_COLOR) * 200).astype(np.uint8)  # 40 front pixels
+    img[4:5] = np.rint(np.asarray(BACK_COLOR) * 200).astype(np.uint8)  # 10 back pixels
+    np.testing.assert_allclose(_back_share(img), 10 / 50, atol=1e-12)  # exact count
 
 
 def test_pick_slices_spread():
@@ -35,7 +48,7 @@ def test_pick_slices_spread():
         spacing=0.1,
         sheets=[Sheet([]) if i in (0, 9) else Sheet([sq]) for i in range(10)],
     )
-    from neusoga_warp.report import pick_slices
+    from neusoga_warp.tools.report import pick_slices
 
     idx = pick_slices(st, 3)
     assert len(idx) == 3 and all(1 <= i <= 8 for i in idx)
@@ -51,7 +64,7 @@ def test_cli_report(tmp_path, capsys):
 
 
 def test_missing_matplotlib_hint(monkeypatch, tmp_path, capsys):
-    from neusoga_warp import report
+    from neusoga_warp.tools import report
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import raises ImportError
     with pytest.raises(NeusogaError, match=r"pip install \"neusoga-warp\[plot\]\""):
