@@ -106,10 +106,7 @@ def test_zarr_on_cluster_bit_exact_and_mesh_welds(client, model, tmp_path):
     np.testing.assert_array_equal(z[:], full)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp folder left
 
-    # the bricks mesh with scikit-image (their default): compare with the same method
-    one = mesh_from_field(
-        full, grid, model.center, model.scale, rotation=model.rotation, method="skimage"
-    )
+    one = mesh_from_field(full, grid, model.center, model.scale, rotation=model.rotation)
     bricked = mesh_zarr(out, client=client)  # the store's chunk edge: 32
     _assert_same_mesh(bricked, one, scale=model.scale)
 
@@ -153,7 +150,7 @@ def test_mesh_bricked_equals_one_block(model, field, brick):
     else:
         vol = get_backend("numpy").evaluate_grid(model, grid)
         center, scale, rot = model.center, model.scale, model.rotation
-    one = mesh_from_field(vol, grid, center, scale, rotation=rot, method="skimage")
+    one = mesh_from_field(vol, grid, center, scale, rotation=rot)
     bricked = mesh_bricked(vol, grid, center, scale, rotation=rot, brick=brick)
     _assert_same_mesh(bricked, one, scale=scale)
     # the pieces themselves: every face of the one-block marching cubes in exactly one brick

@@ -31,8 +31,10 @@ coordinate across that plane is an integer and the others are computed from
 the same samples with the same local indices, so shared vertices come out
 bit-identical and are welded by exact position -- crack-free and watertight.
 The welded mesh has the one-block mesh's vertices and faces; positions
-differ from it only by the float32 rounding of scikit-image's vertex
+differ from it only by the float32 rounding of the marching cubes' vertex
 coordinates at different index offsets (tests: within 1e-6 of the model scale).
+The method is `mesh_from_field`'s ``auto`` (VTK when installed, else
+scikit-image), resolved once in `mesh_bricked` so every brick uses the same.
 """
 
 from __future__ import annotations
@@ -378,7 +380,7 @@ def cell_bricks(shape, brick: int):
     return out
 
 
-def mesh_brick(volume, lo, hi, *, level: float = 0.5, method: str = "skimage", max_memory=None):
+def mesh_brick(volume, lo, hi, *, level: float = 0.5, method: str = "auto", max_memory=None):
     """The triangles of the padded cells ``[lo, hi)`` of a volume (numpy, zarr, or a path).
 
     Reads the samples of padded planes ``lo - 1 .. hi`` (one layer of overlap
@@ -390,8 +392,9 @@ def mesh_brick(volume, lo, hi, *, level: float = 0.5, method: str = "skimage", m
     verts : (v, 3) float64, padded index coordinates of the whole volume
     faces : (f, 3) int64, outward for ``{F > level}``
     """
-    from ..mesh import marching_cubes_chunked
+    from ..mesh import marching_cubes_chunked, resolve_method
 
+    method = resolve_method(method)  # "auto": as mesh_from_field (VTK when installed)
     if isinstance(volume, (str, os.PathLike)):
         volume, _ = open_field(volume)
     shape = volume.shape
@@ -450,7 +453,7 @@ def mesh_bricked(
     rotation=None,
     brick: int = DEFAULT_BRICK,
     level: float = 0.5,
-    method: str = "skimage",
+    method: str = "auto",
     max_memory: int | None = None,
     client=None,
 ):
@@ -467,7 +470,10 @@ def mesh_bricked(
     if shape != grid.shape:
         raise NeusogaError(f"volume shape {shape} does not match grid {grid.shape}")
     boxes = cell_bricks(grid.shape, brick)
-    kw = {"level": level, "method": method, "max_memory": max_memory}
+    from ..mesh import resolve_method
+
+    # resolved here, once: every brick (on any worker) meshes with the same method
+    kw = {"level": level, "method": resolve_method(method), "max_memory": max_memory}
     if client is None:
         pieces = [mesh_brick(volume, lo, hi, **kw) for lo, hi in boxes]
     else:
@@ -491,7 +497,7 @@ def mesh_zarr(
     *,
     brick: int | None = None,
     level: float | None = None,
-    method: str = "skimage",
+    method: str = "auto",
     max_memory: int | None = None,
     client=None,
     scheduler: str | None = None,
