@@ -256,8 +256,16 @@ def mesh_stats(mesh) -> dict:
     }
 
 
-def export_mesh(mesh, path) -> Path:
-    """Write a mesh by extension (PLY, STL, OBJ, OFF, GLB), atomically."""
+def export_mesh(mesh, path, *, voxel: float | None = None) -> Path:
+    """Write a mesh by extension (PLY, STL, OBJ, OFF, GLB), atomically, keeping its precision.
+
+    ``voxel``: the output's voxel size in world units (default: the median
+    edge length).  PLY switches to double coordinates, and STL/GLB are
+    refused, where float32 would move a vertex by more than 1% of it
+    (`meshio`).
+    """
+    from .meshio import write_mesh
+
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in MESH_FORMATS:
@@ -266,5 +274,5 @@ def export_mesh(mesh, path) -> Path:
             + ", ".join(sorted(MESH_FORMATS))
         )
     with atomic_path(path) as tmp:
-        mesh.export(tmp, file_type=ext[1:])
+        write_mesh(mesh, tmp, ext, path, voxel=voxel)
     return path
