@@ -479,13 +479,8 @@ def save_model(model: Model, path) -> Path:
 
 def load_model(path) -> Model:
     """Read a model JSON written by `save_model` (any version <= FORMAT_VERSION)."""
+    from .modelcheck import read_model_file
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise NeusogaError(f"cannot read model file {path}: {exc.strerror or exc}") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise NeusogaError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    d = read_model_file(path, format_name=FORMAT_NAME, format_version=FORMAT_VERSION)
     return Model.from_dict(d, source=os.fspath(path))

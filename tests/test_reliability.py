@@ -5,8 +5,10 @@ Each test names the finding it covers (F1..F7 in the issue's order).
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,3 +110,126 @@ def test_f1_cli_reconstruct_at_offset(tmp_path):
     assert rc == 2
     one_line(err, "float32 would move vertices")
     assert not (tmp_path / "t.stl").exists()
+
+
+# -- F4: load_model checks everything it reads --------------------------------
+
+MODEL = Path(__file__).parent / "fixtures" / "model_torus.json"
+
+
+def _doc():
+    return json.loads(MODEL.read_text())
+
+
+def _single_nan_position(d):
+    st = d["stacks"][1]
+    st["positions"], st["sheets"] = [float("nan")], st["sheets"][:1]
+
+
+BAD_MODELS = {
+    # name: (mutation of the document or raw bytes, the field the message names)
+    "nan_single_position": (_single_nan_position, "stacks[1].positions[0] is NaN"),
+    "vertex_1e308": (
+        lambda d: d["stacks"][0]["sheets"][2]["rings"][0][1].__setitem__(0, 1e308),
+        "stacks[0].sheets[2].rings[0][1][0] = 1e+308 is beyond",
+    ),
+    "vertex_inf": (
+        lambda d: d["views"][2]["rings"][0][0].__setitem__(1, float("inf")),
+        "views[2].rings[0][0][1] is infinite",
+    ),
+    "unsorted": (
+        lambda d: d["stacks"][2].__setitem__("positions", d["stacks"][2]["positions"][::-1]),
+        "stacks[2].positions[1] is not greater",
+    ),
+    "ring_of_two": (
+        lambda d: d["views"][0]["rings"][0].__delitem__(slice(2, None)),
+        "views[0].rings[0] has 2 vertices",
+    ),
+    "string_vertex": (
+        lambda d: d["views"][1]["rings"][0][3].__setitem__(0, "0.5"),
+        "views[1].rings[0][3][0] is not a number",
+    ),
+    "count_mismatch": (
+        lambda d: d["stacks"][0]["sheets"].pop(),
+        "stacks[0].sheets holds 29 sheets for 30 positions",
+    ),
+    "scale_nan": (lambda d: d["transform"].__setitem__("scale", float("nan")), "transform.scale"),
+    "center_huge": (
+        lambda d: d["transform"]["center"].__setitem__(2, 1e308),
+        "transform.center[2] is beyond",
+    ),
+    "version_0": (lambda d: d.__setitem__("version", 0), "version 0 is not"),
+    "version_true": (lambda d: d.__setitem__("version", True), "version must be an integer"),
+    "two_views": (lambda d: d["views"].pop(), "views must hold 3 entries"),
+    "axis_twice": (lambda d: d["stacks"][2].__setitem__("axis", 1), "stacks[2].axis 1 appears"),
+    "metadata_deep": (
+        lambda d: d.__setitem__("metadata", json.loads('{"a":' * 100 + "1" + "}" * 100)),
+        "metadata is nested more than",
+    ),
+}
+
+
+def _write_bad(tmp_path, name):
+    mutate, _ = BAD_MODELS[name]
+    d = _doc()
+    mutate(d)
+    p = tmp_path / f"{name}.json"
+    p.write_text(json.dumps(d))  # allow_nan: NaN/Infinity literals, as a careless writer makes
+    return p
+
+
+@pytest.mark.parametrize("name", sorted(BAD_MODELS))
+def test_f4_bad_field_named(tmp_path, name):
+    from neusoga_warp.model import load_model
+
+    p = _write_bad(tmp_path, name)
+    with pytest.raises(NeusogaError) as ei:
+        load_model(p)
+    msg = str(ei.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"model file {p}: "), msg
+    assert BAD_MODELS[name][1] in msg, msg
+
+
+RAW_BAD = {
+    "latin1": (lambda: b'{"format": "neusoga-model", "name": "caf\xe9"}', "not UTF-8"),
+    "deep": (lambda: b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+    "digits": (
+        lambda: MODEL.read_bytes().replace(b'"version":1', b'"version":' + b"7" * 5000, 1),
+        "4300 digits",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RAW_BAD))
+def test_f4_unparseable_one_line(tmp_path, name):
+    from neusoga_warp.model import load_model
+
+    data, needle = RAW_BAD[name]
+    p = tmp_path / f"{name}.json"
+    p.write_bytes(data())
+    with pytest.raises(NeusogaError, match=needle):
+        load_model(p)
+
+
+@pytest.mark.parametrize(
+    "name", ["latin1", "deep", "digits", "nan_single_position", "vertex_1e308"]
+)
+def test_f4_cli_evaluate_one_line(tmp_path, name):
+    if name in RAW_BAD:
+        p = tmp_path / f"{name}.json"
+        p.write_bytes(RAW_BAD[name][0]())
+    else:
+        p = _write_bad(tmp_path, name)
+    out = tmp_path / "o.npy"
+    rc, _, err = run("evaluate", p, "-o", out, "--grid", 16, "--backend", "numpy", "-q")
+    assert rc == 2, err
+    one_line(err, str(p))
+    assert not out.exists()
+
+
+def test_f4_good_model_still_loads():
+    from neusoga_warp.model import load_model
+
+    m = load_model(MODEL)
+    assert [len(s.positions) for s in m.stacks] == [len(s["positions"]) for s in _doc()["stacks"]]
