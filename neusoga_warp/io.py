@@ -65,8 +65,41 @@ class atomic_path:
         return False
 
 
+#: a cloud whose extent along a principal axis is at most this fraction of its
+#: largest extent is flat there (a plane or a line, in any orientation); float64
+#: rounding of a tilted plane at 1e7 from the origin is ~1e-9 of a unit extent
+DEGENERATE_EXTENT = 1e-6
+_CHUNK = 1 << 20
+
+
+def principal_extents(p: np.ndarray) -> np.ndarray:
+    """(3,) extents (max - min) of ``p`` along its principal axes, largest first.
+
+    The axes are the eigenvectors of the covariance; computed in chunks of
+    `_CHUNK` points so a 10^7-point cloud needs no centred copy.
+    """
+    mean = p.mean(axis=0)
+    cov = np.zeros((3, 3))
+    for i in range(0, len(p), _CHUNK):
+        c = p[i : i + _CHUNK] - mean
+        cov += c.T @ c
+    _, vecs = np.linalg.eigh(cov)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i in range(0, len(p), _CHUNK):
+        proj = (p[i : i + _CHUNK] - mean) @ vecs
+        lo, hi = np.minimum(lo, proj.min(axis=0)), np.maximum(hi, proj.max(axis=0))
+    return np.sort(hi - lo)[::-1]
+
+
 def validate_points(points, source: str = "point cloud") -> np.ndarray:
-    """(n, 3) float64, finite, at least 4 distinct points, non-zero extent on every axis."""
+    """(n, 3) real float64, finite, at least 4 points, not all on one plane or line.
+
+    Flatness is judged along the cloud's own principal axes (`principal_extents`),
+    so a tilted plane or a diagonal line is refused like an axis-aligned one;
+    a thin solid (thickness > `DEGENERATE_EXTENT` of its largest extent) is not.
+    """
+    if np.iscomplexobj(points):
+        raise NeusogaError(f"{source}: points are complex numbers; expected real coordinates")
     try:
         p = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -81,14 +114,19 @@ def validate_points(points, source: str = "point cloud") -> np.ndarray:
     if len(p) < 4:
         raise NeusogaError(f"{source}: needs at least 4 points, got {len(p)}")
     ext = p.max(axis=0) - p.min(axis=0)
-    scale = max(float(ext.max()), 1e-300)
-    flat = [("x", "y", "z")[a] for a in range(3) if ext[a] <= 1e-9 * scale]
     if ext.max() == 0:
         raise NeusogaError(f"{source}: all {len(p)} points are the same point")
-    if flat:
+    pext = principal_extents(p)
+    flat = int(np.sum(pext <= DEGENERATE_EXTENT * pext.max()))
+    if flat >= 2:
         raise NeusogaError(
-            f"{source}: the cloud has zero extent along {', '.join(flat)} (all points coplanar): "
-            "no solid to reconstruct"
+            f"{source}: the points lie on a line (extent across it {pext[1]:.3g} of "
+            f"{pext[0]:.3g} along it): no solid to reconstruct"
+        )
+    if flat == 1:
+        raise NeusogaError(
+            f"{source}: the points lie in a plane (extent across it {pext[2]:.3g} of "
+            f"{pext[0]:.3g} along it, coplanar): no solid to reconstruct"
         )
     return p
 
@@ -113,15 +151,27 @@ def load_points(path, *, sample: int | None = None, seed: int = 0) -> np.ndarray
         )
     if sample is not None and (not isinstance(sample, int) or sample < 4):
         raise NeusogaError(f"--sample must be an integer >= 4, got {sample}")
+    if sample is not None and (not isinstance(seed, int) or not 0 <= seed < 2**63):
+        raise NeusogaError(f"--seed must be an integer in 0..2^63-1, got {seed}")
+    not_a_mesh = (
+        f"{path} is a point cloud: --sample applies to mesh inputs only (drop it to use "
+        "the points as they are)"
+    )
     if ext == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise NeusogaError(f"cannot read {path}: {exc}") from None
+        if sample is not None:
+            raise NeusogaError(not_a_mesh)
         return validate_points(arr, str(path))
     if ext in {".xyz", ".txt", ".csv", ".pts"}:
+        if sample is not None:
+            raise NeusogaError(not_a_mesh)
         return validate_points(_read_text_points(path), str(path))
     # trimesh formats
+    if ext == ".ply":
+        check_ply_complete(path)
     geom = _read_trimesh(path)
     faces = getattr(geom, "faces", None)
     if faces is not None and len(faces) > 0:
@@ -135,6 +185,8 @@ def load_points(path, *, sample: int | None = None, seed: int = 0) -> np.ndarray
     verts = getattr(geom, "vertices", None)
     if verts is None:
         raise NeusogaError(f"cannot read {path}: no vertices found")
+    if sample is not None:
+        raise NeusogaError(not_a_mesh)
     return validate_points(np.asarray(verts), str(path))
 
 
@@ -162,6 +214,66 @@ def _read_text_points(path: Path) -> np.ndarray:
     except OSError as exc:
         raise NeusogaError(f"cannot read {path}: {exc.strerror or exc}") from None
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+    "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+def check_ply_complete(path: Path) -> None:
+    """Refuse a PLY file shorter than its header says (trimesh reads it silently).
+
+    ASCII: one line per element row, so the file needs at least the sum of the
+    element counts in non-empty lines after ``end_header``.  Binary with only
+    fixed-size properties: the exact byte size.  (Binary with list properties:
+    trimesh's own reader detects the shortfall.)
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(65536)
+    except OSError as exc:
+        raise NeusogaError(f"cannot read {path}: {exc.strerror or exc}") from None
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return  # not a PLY header we can judge: trimesh reports it
+    nl = head.find(b"\n", end)
+    body_start = nl + 1 if nl >= 0 else len(head)
+    fmt, elements = None, []  # [name, count, row bytes or None (list property)]
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        t = line.split()
+        if not t:
+            continue
+        if t[0] == "format" and len(t) > 1:
+            fmt = t[1]
+        elif t[0] == "element" and len(t) == 3 and t[2].isdigit():
+            elements.append([t[1], int(t[2]), 0])
+        elif t[0] == "property" and elements:
+            if len(t) > 1 and t[1] == "list":
+                elements[-1][2] = None
+            elif elements[-1][2] is not None:
+                elements[-1][2] += _PLY_SIZES.get(t[1], 0) if len(t) > 1 else 0
+    need = sum(c for _, c, _ in elements)
+    if fmt == "ascii":
+        with open(path, "rb") as f:
+            f.seek(body_start)
+            rows = sum(1 for ln in f if ln.strip())
+        if rows < need:
+            counts = ", ".join(f"{c} {n}" for n, c, _ in elements)
+            raise NeusogaError(
+                f"cannot read {path}: truncated, the header declares {counts} "
+                f"({need} rows) but the file holds {rows}"
+            )
+    elif fmt in ("binary_little_endian", "binary_big_endian") and all(b for _, _, b in elements):
+        size = path.stat().st_size - body_start
+        want = sum(c * b for _, c, b in elements)
+        if size < want:
+            raise NeusogaError(
+                f"cannot read {path}: truncated, the header declares {want} bytes of data "
+                f"but the file holds {size}"
+            )
 
 
 def _read_trimesh(path: Path):

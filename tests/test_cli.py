@@ -104,7 +104,7 @@ def test_backends_lists_numpy():
 BAD_CLOUDS = {
     "empty.xyz": ("", "empty"),
     "one.xyz": ("1 2 3\n", "at least 4"),
-    "flat.xyz": ("0 0 0\n1 0 0\n0 1 0\n1 1 0\n0.5 0.5 0\n", "zero extent along z"),
+    "flat.xyz": ("0 0 0\n1 0 0\n0 1 0\n1 1 0\n0.5 0.5 0\n", "coplanar"),
     "nan.xyz": ("0 0 0\n1 0 0\nnan 1 0\n1 1 1\n0 1 1\n", "nan"),
     "same.xyz": ("1 1 1\n1 1 1\n1 1 1\n1 1 1\n", "same point"),
     "words.xyz": ("0 0 0\n1 x 2\n", "not a number"),

@@ -233,3 +233,117 @@ def test_f4_good_model_still_loads():
 
     m = load_model(MODEL)
     assert [len(s.positions) for s in m.stacks] == [len(s["positions"]) for s in _doc()["stacks"]]
+
+
+# -- F6: degenerate clouds judged along their own principal axes ---------------
+
+
+def _rotation(seed=3):
+    q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    return q
+
+
+def test_f6_tilted_plane_refused():
+    from neusoga_warp.io import validate_points
+
+    rng = np.random.default_rng(11)
+    p = np.c_[rng.uniform(-1, 1, (3000, 2)), np.zeros(3000)] @ _rotation() + [5e6, 1e3, -7]
+    with pytest.raises(NeusogaError, match="lie in a plane"):
+        validate_points(p, "tilted")
+
+
+def test_f6_diagonal_line_refused():
+    from neusoga_warp.io import validate_points
+
+    t = np.random.default_rng(12).uniform(-3, 3, 2000)
+    with pytest.raises(NeusogaError, match="lie on a line"):
+        validate_points(np.outer(t, [1.0, 2.0, -0.5]) + 1.0, "line")
+
+
+def test_f6_thin_tilted_solid_accepted():
+    from neusoga_warp.io import principal_extents, validate_points
+
+    # a 2 x 2 x 0.002 plate (thickness 1e-3 of its extent), tilted: a real solid
+    rng = np.random.default_rng(13)
+    p = rng.uniform(-1, 1, (3000, 3)) * [1, 1, 1e-3]
+    p = p @ _rotation()
+    out = validate_points(p, "plate")
+    assert out.shape == p.shape
+    ext = principal_extents(p)
+    # PCA finds the plate's own axes: thickness 2e-3 (to the sampling), not the world's ~1
+    np.testing.assert_allclose(ext[2], 2e-3, rtol=0.05)
+
+
+def test_f6_cli_tilted_plane_one_line(tmp_path):
+    rng = np.random.default_rng(14)
+    p = np.c_[rng.uniform(-1, 1, (3000, 2)), np.zeros(3000)] @ _rotation()
+    np.save(tmp_path / "plane.npy", p)
+    rc, _, err = run("reconstruct", tmp_path / "plane.npy", "-o", tmp_path / "o.ply", "-q")
+    assert rc == 2
+    one_line(err, "coplanar")
+    assert not (tmp_path / "o.ply").exists()
+
+
+# -- F7: the smaller findings ----------------------------------------------------
+
+
+def test_f7_complex_npy_refused(tmp_path):
+    from neusoga_warp.io import load_points
+
+    p = np.random.default_rng(15).normal(size=(100, 3)) * (1 + 1j)
+    np.save(tmp_path / "c.npy", p)
+    with pytest.raises(NeusogaError, match="complex"):
+        load_points(tmp_path / "c.npy")
+
+
+def _ascii_ply(path, pts, declared):
+    head = (
+        f"ply\nformat ascii 1.0\nelement vertex {declared}\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    path.write_text(head + "".join(f"{x} {y} {z}\n" for x, y, z in pts))
+
+
+def test_f7_truncated_ascii_ply_refused(tmp_path):
+    from neusoga_warp.io import load_points
+
+    pts = np.random.default_rng(16).normal(size=(4000, 3))
+    _ascii_ply(tmp_path / "t.ply", pts[:3990], 4000)
+    with pytest.raises(NeusogaError, match=r"truncated.*4000 vertex.*holds 3990"):
+        load_points(tmp_path / "t.ply")
+    _ascii_ply(tmp_path / "ok.ply", pts, 4000)  # the complete file still reads
+    assert load_points(tmp_path / "ok.ply").shape == (4000, 3)
+
+
+def test_f7_truncated_binary_ply_refused(tmp_path):
+    from neusoga_warp.io import load_points
+
+    pc = trimesh.PointCloud(np.random.default_rng(17).normal(size=(500, 3)))
+    pc.export(tmp_path / "b.ply")
+    data = (tmp_path / "b.ply").read_bytes()
+    (tmp_path / "t.ply").write_bytes(data[:-120])
+    with pytest.raises(NeusogaError, match="truncated"):
+        load_points(tmp_path / "t.ply")
+    assert load_points(tmp_path / "b.ply").shape == (500, 3)
+
+
+def test_f7_negative_seed_one_line(tmp_path):
+    trimesh.creation.box().export(tmp_path / "b.stl")
+    rc, _, err = run(
+        "reconstruct", tmp_path / "b.stl", "--sample", 500, "--seed", -1, "-o", tmp_path / "o.ply"
+    )
+    assert rc == 2
+    one_line(err, "--seed")
+
+
+def test_f7_sample_on_point_cloud_refused(tmp_path):
+    from neusoga_warp.io import load_points
+
+    p = np.random.default_rng(18).normal(size=(200, 3))
+    np.save(tmp_path / "p.npy", p)
+    np.savetxt(tmp_path / "p.xyz", p)
+    trimesh.PointCloud(p).export(tmp_path / "p.ply")
+    for name in ("p.npy", "p.xyz", "p.ply"):
+        with pytest.raises(NeusogaError, match="is a point cloud: --sample applies to mesh"):
+            load_points(tmp_path / name, sample=100)
+        assert load_points(tmp_path / name).shape == (200, 3)
