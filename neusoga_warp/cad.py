@@ -47,7 +47,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .errors import NeusogaError
-from .io import atomic_path, atomic_write_text
+from .io import atomic_path, atomic_write_text, check_output, check_output_dir, make_output_dir
 from .model import AXIS_NAMES, VIEW_NAMES, Model, Sheet
 from .reference.psps import PLANE_AXES
 
@@ -214,10 +214,7 @@ def export_svg(model: Model, path, *, which: str = "all") -> list[Path]:
         return [path]
     if path.exists() and not path.is_dir():
         raise NeusogaError(f"--svg {path}: not a directory and not a .svg file")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NeusogaError(f"cannot create directory {path}: {exc.strerror or exc}") from None
+    make_output_dir(path)  # removed again if a later output of the command fails
     written = []
     for a, vname in enumerate(VIEW_NAMES):
         sel = [r for r in refs if r.kind == "view" and r.axis == a]
@@ -366,6 +363,17 @@ def export_all(
     """The CLI's ``neusoga export``: any subset of SVG, DXF, B-spline JSON."""
     if svg is None and dxf is None and bspline is None:
         raise NeusogaError("nothing to export: give --svg, --dxf and/or --bspline")
+    # every destination checked before anything is written
+    if svg is not None:
+        sp = Path(svg)
+        if sp.suffix.lower() == ".svg" and not sp.is_dir():
+            check_output(sp, {".svg"}, "SVG")
+        else:
+            check_output_dir(sp)
+    if dxf is not None:
+        check_output(dxf, {".dxf"}, "DXF")
+    if bspline is not None:
+        check_output(bspline, {".json"}, "B-spline JSON")
     out: list[Path] = []
     if svg is not None:
         out += export_svg(model, svg, which=which)

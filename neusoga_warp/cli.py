@@ -111,34 +111,37 @@ def _memory(args):
 
 
 def _check_output(path: Path, allowed: set[str], what: str) -> None:
-    from .io import atomic_path
+    from .io import check_output
 
-    if path.suffix.lower() not in allowed:
-        raise NeusogaError(
-            f"cannot write {what} {path}: unknown format {path.suffix or '(none)'}; use one of "
-            + ", ".join(sorted(allowed))
-        )
-    atomic_path(path)  # checks the directory is there and writable, creates nothing
+    check_output(path, allowed, what)
 
 
 def cmd_reconstruct(args) -> int:
     from .backends import get_backend
-    from .io import load_points
+    from .grid import GridSpec, check_output_fits
+    from .io import check_not_input, load_points
     from .mesh import MESH_FORMATS, export_mesh, mesh_stats
     from .model import save_model
     from .pipeline import reconstruct
 
     out = Path(args.output)
     _check_output(out, MESH_FORMATS, "mesh")
+    check_not_input(out, args.input)
     if args.model:
         _check_output(Path(args.model), {".json"}, "model")
+        check_not_input(args.model, args.input, out)
     if args.grid < 2:
         raise NeusogaError(f"--grid must be >= 2, got {args.grid}")
+    check_output_fits(GridSpec.cube(args.grid), bytes_per_voxel=4)  # before reading the points
     params = _params_from(args, args.consensus)
     t0 = time.perf_counter()
     points = load_points(args.input, sample=args.sample, seed=args.seed)
     t_load = time.perf_counter() - t0
     _log(args, f"read {len(points)} points from {args.input}")
+    from .meshio import check_format_holds
+
+    # a float32-only format that cannot hold these coordinates: refuse before the work
+    check_format_holds(out, points, voxel=(points.max(0) - points.min(0)).max() / args.grid)
     be = get_backend(args.backend, args.device)
     if args.verbose and getattr(be, "auto_reason", None):
         _log(args, be.auto_reason)
@@ -159,7 +162,7 @@ def cmd_reconstruct(args) -> int:
 
         _log(args, describe(auto))
     t1 = time.perf_counter()
-    export_mesh(res.mesh, out)
+    export_mesh(res.mesh, out, voxel=res.model.scale * min(res.grid.spacing))
     res.model.metadata.update(
         {
             "mesh_vertices": len(res.mesh.vertices),
@@ -188,13 +191,16 @@ def cmd_evaluate(args) -> int:
 
     from .backends import get_backend
     from .grid import GridSpec, check_output_fits
-    from .io import atomic_path
+    from .io import atomic_path, check_not_input, reserve
     from .mesh import MESH_FORMATS, export_mesh, mesh_from_field, mesh_stats
     from .model import load_model
     from .progress import Progress
 
     out = Path(args.output)
     _check_output(out, MESH_FORMATS | {".npy"}, "output")
+    check_not_input(out, args.model)
+    if args.grid < 2:
+        raise NeusogaError(f"--grid must be >= 2, got {args.grid}")
     model = load_model(args.model)
     if args.consensus:
         model.params.consensus = args.consensus
@@ -207,8 +213,10 @@ def cmd_evaluate(args) -> int:
     prog = Progress(grid.shape[0], "field", enabled=False if args.quiet else None)
     if out.suffix.lower() == ".npy":
         # memory-mapped output: the volume never has to fit in memory
-        with atomic_path(out) as tmp:
+        nbytes = 128 + 4 * grid.size  # the .npy header and float32 samples
+        with atomic_path(out, size=nbytes) as tmp:
             vol = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32, shape=grid.shape)
+            reserve(tmp, nbytes)  # a sparse memmap on a full disk would die of SIGBUS
             be.evaluate_grid(model, grid, out=vol, max_memory=_memory(args), progress=prog)
             vol.flush()
             del vol
@@ -224,7 +232,7 @@ def cmd_evaluate(args) -> int:
     prog.close()
     t_field = time.perf_counter() - t0
     mesh = mesh_from_field(vol, grid, model.center, model.scale, rotation=model.rotation)
-    export_mesh(mesh, out)
+    export_mesh(mesh, out, voxel=model.scale * min(grid.spacing))
     st = mesh_stats(mesh)
     _log(
         args,
@@ -253,7 +261,9 @@ def cmd_backends(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    from .clisafe import OneLineParser
+
+    ap = OneLineParser(
         prog="neusoga",
         description="NeuSOGA3D: point clouds to watertight solids and explainable symbolic models.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -333,31 +343,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .clisafe import quiet_warp_init, run_command
+
     ap = build_parser()
     args = ap.parse_args(argv)
     if not getattr(args, "func", None):
         ap.print_help()
         return 2
-    try:
-        return int(args.func(args) or 0)
-    except NeusogaError as exc:
-        print(f"neusoga: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        # output piped into e.g. `head`: not an error of ours; silence the
-        # interpreter's flush of the closed pipe at exit
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except KeyboardInterrupt:
-        print("neusoga: interrupted", file=sys.stderr)
-        return 130
-    except MemoryError:
-        print(
-            "neusoga: error: out of memory; use a smaller --grid or --max-memory", file=sys.stderr
-        )
-        return 2
+    if getattr(args, "backend", None) in ("auto", "warp") or args.command == "backends":
+        quiet_warp_init(verbose=bool(getattr(args, "verbose", False)))
+    return run_command(args.func, args)
 
 
 if __name__ == "__main__":

@@ -147,17 +147,18 @@ def cmd_csg(args: argparse.Namespace) -> int:
 
     if args.output is None and args.npy is None:
         raise NeusogaError("csg: give -o OUT.ply (mesh) and/or --npy OUT.npy (volume)")
-    if args.output is not None:
-        from pathlib import Path
+    from .io import check_not_input, check_output
 
+    # every destination checked before the (long) evaluation
+    if args.output is not None:
         from .mesh import MESH_FORMATS
 
-        ext = Path(args.output).suffix.lower()
-        if ext not in MESH_FORMATS:  # refuse before the (long) evaluation
-            raise NeusogaError(
-                f"cannot write mesh {args.output}: unknown format "
-                f"{ext or '(none)'}; use one of {', '.join(sorted(MESH_FORMATS))}"
-            )
+        check_output(args.output, MESH_FORMATS, "mesh")
+        check_not_input(args.output, args.a, args.b)
+    if args.npy is not None:
+        check_output(args.npy, {".npy"}, "volume")
+        check_output(args.npy + ".json", {".json"}, "volume grid")
+        check_not_input(args.npy, args.a, args.b, args.output)
     a, b = _load(args.a), _load(args.b)
     be = get_backend(args.backend, args.device)
     res = csg(

@@ -189,7 +189,8 @@ def save_volume(
     path = Path(path)
     if path.suffix.lower() != ".npy":
         raise NeusogaError(f"--npy {path}: the volume file must end in .npy")
-    with atomic_path(path, suffix=".npy") as tmp:
+    nbytes = 128 + 4 * int(np.prod(volume.shape))  # header + float32 samples
+    with atomic_path(path, suffix=".npy", size=nbytes) as tmp:
         np.save(tmp, np.ascontiguousarray(volume, dtype=np.float32))
     side = path.with_name(path.name + ".json")
     atomic_write_text(

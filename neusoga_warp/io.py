@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
-import tempfile
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +28,21 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 class atomic_path:
-    """Context manager yielding a temporary path beside ``path``; renamed on success.
+    """Context manager yielding a staged path beside ``path``; renamed onto it on success.
 
-    The directory must be writable; on any error the temporary file is removed
-    and nothing is left at ``path``.
+    The directory must exist and be writable (checked at construction, which
+    creates nothing: `check_output` uses that).  The staged file is named
+    ``.<name>.neusoga-tmp-<pid>-<n><suffix>``; on any error it is removed and
+    nothing is left at ``path``; an `OSError` while writing (a full disk,
+    EIO) becomes a one-line `NeusogaError`.  Inside `lifecycle.transaction`
+    the rename waits for the end of the transaction.  ``size``: bytes the
+    file will take, checked against the free space first (see also `reserve`).
     """
 
-    def __init__(self, path, suffix: str | None = None):
+    def __init__(self, path, suffix: str | None = None, *, size: int | None = None):
         self.path = Path(path)
         self.suffix = suffix if suffix is not None else self.path.suffix
+        self.size = size
         parent = self.path.parent if str(self.path.parent) else Path(".")
         if not parent.is_dir():
             raise NeusogaError(f"cannot write {self.path}: directory {parent} does not exist")
@@ -43,26 +51,154 @@ class atomic_path:
         if self.path.is_dir():
             raise NeusogaError(f"cannot write {self.path}: it is a directory")
         self.parent = parent
+        if size is not None:
+            check_free_space(self.path, size)
 
     def __enter__(self) -> str:
-        fd, self.tmp = tempfile.mkstemp(
-            prefix=f".{self.path.stem}.", suffix=self.suffix, dir=self.parent
-        )
+        from . import lifecycle
+
+        lifecycle.clean_stale(self.parent)
+        dest = self.parent / self.path.name
+        for _ in range(100):
+            tmp = lifecycle.temp_name(dest, self.suffix)
+            try:
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+                break
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise NeusogaError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        else:  # pragma: no cover
+            raise NeusogaError(f"cannot write {self.path}: no free temporary name")
+        self.tmp = os.fspath(tmp)
+        lifecycle.stage(self.tmp, self.path)
         os.close(fd)
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
+        from . import lifecycle
+
         if exc_type is None:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self.tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
-            os.replace(self.tmp, self.path)
-        else:
             try:
-                os.unlink(self.tmp)
-            except OSError:
-                pass
+                lifecycle.finish(self.tmp, self.path)
+            except OSError as exc2:
+                lifecycle.unstage(self.tmp)
+                raise NeusogaError(f"cannot write {self.path}: {exc2.strerror or exc2}") from None
+            return False
+        lifecycle.unstage(self.tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, NeusogaError):
+            raise NeusogaError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         return False
+
+
+def reserve(path, nbytes: int) -> None:
+    """Allocate the blocks of ``path`` up to ``nbytes`` now (``posix_fallocate``).
+
+    A memory-mapped file is sparse: on a disk that fills up while it is being
+    written the process dies of SIGBUS.  Reserving the space first turns that
+    into an `OSError` (ENOSPC) here, before any work.  No-op where the
+    platform or file system cannot (the free-space check still ran).
+    """
+    if not hasattr(os, "posix_fallocate"):
+        return
+    fd = os.open(path, os.O_RDWR)
+    try:
+        # never past the current end: the file's size (an .npy's) stays as written
+        os.posix_fallocate(fd, 0, min(int(nbytes), os.fstat(fd).st_size) or 1)
+    except OSError as exc:
+        if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+            raise NeusogaError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+
+
+def check_output(path, allowed: set[str] | None = None, what: str = "output") -> Path:
+    """Refuse an output path before any work: unknown format, missing or read-only folder."""
+    path = Path(path)
+    if allowed is not None and path.suffix.lower() not in allowed:
+        raise NeusogaError(
+            f"cannot write {what} {path}: unknown format {path.suffix or '(none)'}; use one of "
+            + ", ".join(sorted(allowed))
+        )
+    atomic_path(path)  # checks the directory is there and writable, creates nothing
+    return path
+
+
+def make_output_dir(path) -> Path:
+    """``mkdir -p path``; each folder it creates is removed again if the command fails."""
+    from . import lifecycle
+
+    path = Path(path)
+    missing = []
+    p = path
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise NeusogaError(f"cannot create directory {d}: {exc.strerror or exc}") from None
+        lifecycle.made_dir(d)
+    if not path.is_dir():
+        raise NeusogaError(f"cannot create directory {path}: a file is in the way")
+    return path
+
+
+def check_output_dir(path) -> Path:
+    """Refuse before any work a folder that cannot be created or written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise NeusogaError(f"cannot write into {path}: it is not a directory")
+    p = path
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        raise NeusogaError(f"cannot create directory {path}: {p} is not a directory")
+    if not os.access(p, os.W_OK):
+        raise NeusogaError(f"cannot write into {path}: {p} is not writable")
+    return path
+
+
+def check_not_input(output, *inputs) -> None:
+    """Refuse an output that is one of the inputs (it would overwrite what it reads)."""
+    out = Path(output)
+    for inp in inputs:
+        if inp is None:
+            continue
+        i = Path(inp)
+        same = os.path.realpath(out) == os.path.realpath(i)
+        if not same and out.exists() and i.exists():
+            with contextlib.suppress(OSError):
+                same = os.path.samefile(out, i)
+        if same:
+            raise NeusogaError(f"cannot write {out}: it is the input {inp}; choose another name")
+
+
+def check_free_space(path, nbytes: int, margin: int = 16 * 2**20) -> None:
+    """Refuse a write of ``nbytes`` into ``path``'s folder when the disk cannot hold it."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        free = shutil.disk_usage(parent).free
+    except OSError:
+        return
+    old = path.stat().st_size if path.is_file() else 0  # replaced only after the write
+    if nbytes + margin > free:
+        raise NeusogaError(
+            f"cannot write {path}: it needs {_human(nbytes)} and {parent} has "
+            f"{_human(free)} free" + (f" ({_human(old)} of it the file replaced)" if old else "")
+        )
+
+
+def _human(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n} B"  # pragma: no cover
 
 
 #: a cloud whose extent along a principal axis is at most this fraction of its

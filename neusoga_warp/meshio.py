@@ -68,6 +68,27 @@ def _figure(err: float, voxel: float, vmax: float) -> str:
     )
 
 
+def check_format_holds(path, points, voxel: float) -> None:
+    """Refuse early an STL/GLB ``path`` that cannot hold meshes around ``points``.
+
+    The mesh lies within about a voxel of the points' box; its float32
+    rounding is at most half a float32 ulp of the largest |coordinate|.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in FLOAT32_ONLY or not len(points):
+        return
+    vmax = float(np.max(np.abs(points))) + 2 * float(voxel)
+    with np.errstate(over="ignore"):
+        big = np.float32(vmax)
+    err = math.inf if not np.isfinite(big) else float(np.spacing(big)) / 2
+    if err > MAX_ROUNDING * voxel:
+        raise NeusogaError(
+            f"cannot write {path}: {ext[1:].upper()} stores float32 and "
+            f"{_figure(err, voxel, vmax)}; write .ply, .obj or .off instead"
+        )
+
+
 def write_mesh(mesh, tmp: str, ext: str, path: Path, voxel: float | None = None) -> str:
     """Write ``mesh`` to the file ``tmp`` in format ``ext``; returns the coordinate type used.
 

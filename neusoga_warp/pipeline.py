@@ -15,7 +15,7 @@ import numpy as np
 
 from . import __version__
 from .errors import NeusogaError
-from .grid import GridSpec
+from .grid import GridSpec, check_output_fits
 from .io import validate_points
 from .memstat import peak_rss_mib
 from .model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
@@ -183,7 +183,18 @@ def _pool(workers: int):
     methods = mp.get_all_start_methods()
     if "fork" not in methods:
         return None  # spawn would re-import everything per worker: not worth it for ~1 s of work
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+    from . import lifecycle
+
+    # the workers die with this process however it ends (lifecycle.worker_init:
+    # parent-death signal + watchdog); SIGTERM here kills them first
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("fork"),
+        initializer=lifecycle.worker_init,
+        initargs=(os.getpid(),),
+    )
+    lifecycle.register_pool(pool)
+    return pool
 
 
 def _run_tasks(tasks: list, workers: int, progress: Progress):
@@ -511,6 +522,7 @@ def reconstruct(
     timings = Timings()
     params = (params or Params()).validate()
     gspec = grid if isinstance(grid, GridSpec) else GridSpec.cube(grid)
+    check_output_fits(gspec, bytes_per_voxel=4)  # the field volume: refuse before observing
     be = get_backend(backend, device)
     if log and getattr(be, "auto_reason", None):
         log(be.auto_reason)
