@@ -109,23 +109,29 @@ def write_mesh(mesh, tmp: str, ext: str, path: Path, voxel: float | None = None)
                 f"cannot write {path}: {ext[1:].upper()} stores float32 and "
                 f"{_figure(err, vox, vmax)}; write .ply, .obj or .off instead"
             )
-        mesh.export(tmp, file_type=ext[1:])
+        _export(mesh, tmp, ext[1:])
         return "float32"
     if ext == ".ply":
         if lossy:
             write_ply_double(tmp, v, np.asarray(mesh.faces))
             return "float64"
-        mesh.export(tmp, file_type="ply")
+        _export(mesh, tmp, "ply")
         return "float32"
     if ext in (".obj", ".off"):
         digits = 8 if ext == ".obj" else 10
         if tol > 0:
             # "%.Nf" rounds by at most 0.5e-N: keep that under the tolerance
             digits = max(digits, math.ceil(-math.log10(2 * tol)))
-        mesh.export(tmp, file_type=ext[1:], digits=min(digits, 40))
+        _export(mesh, tmp, ext[1:], digits=min(digits, 40))
         return f"{digits} decimals"
-    mesh.export(tmp, file_type=ext[1:])
+    _export(mesh, tmp, ext[1:])
     return "default"
+
+
+def _export(mesh, tmp: str, file_type: str, **kw) -> None:
+    """trimesh's writer into a file we open and close (it leaks its own on ENOSPC)."""
+    with open(tmp, "wb") as f:
+        mesh.export(file_obj=f, file_type=file_type, **kw)
 
 
 def write_ply_double(path, vertices: np.ndarray, faces: np.ndarray) -> None:

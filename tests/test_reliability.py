@@ -347,3 +347,262 @@ def test_f7_sample_on_point_cloud_refused(tmp_path):
         with pytest.raises(NeusogaError, match="is a point cloud: --sample applies to mesh"):
             load_points(tmp_path / name, sample=100)
         assert load_points(tmp_path / name).shape == (200, 3)
+
+
+def test_f7_grid_refused_before_reading(tmp_path):
+    # the grid check comes first: a missing input is not even opened
+    rc, _, err = run(
+        "reconstruct", tmp_path / "absent.npy", "-o", tmp_path / "o.ply", "--grid", 100000
+    )
+    assert rc == 2
+    one_line(err, "100000x100000x100000 float32 grid needs")
+
+
+def test_f7_output_equal_to_input_refused(tmp_path):
+    pts = np.random.default_rng(19).normal(size=(500, 3))
+    trimesh.PointCloud(pts).export(tmp_path / "p.ply")
+    before = (tmp_path / "p.ply").read_bytes()
+    rc, _, err = run("reconstruct", tmp_path / "p.ply", "-o", tmp_path / "p.ply")
+    assert rc == 2
+    one_line(err, "it is the input")
+    assert (tmp_path / "p.ply").read_bytes() == before
+    rc, _, err = run("evaluate", MODEL, "-o", tmp_path / "o.ply", "--grid", 8)  # control
+    assert rc == 0, err
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["evaluate", "--grid", "x"], "invalid int value"),
+        (["nosuchcommand"], "invalid choice"),
+        (["reconstruct", "in.npy"], "required: -o/--output"),
+        (["evaluate", str(MODEL), "-o", "o.ply", "--grid", "1"], "--grid must be >= 2"),
+        (["reconstruct", "absent.xyz", "-o", "o.ply", "--backend", "warp"], "no such file"),
+        (["evaluate", str(MODEL), "-o", "no/such/dir/o.ply", "--grid", "8"], "does not exist"),
+    ],
+)
+def test_f7_stderr_exactly_one_line(tmp_path, argv, needle):
+    r = subprocess.run(
+        [sys.executable, "-m", "neusoga_warp", *argv],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert r.returncode == 2
+    # no usage banner, no Warp CUDA-driver line: one line
+    one_line(r.stderr, needle)
+
+
+def test_f7_warp_cuda_line_silenced(tmp_path):
+    pytest.importorskip("warp")
+    rc, _, err = run("evaluate", MODEL, "-o", tmp_path / "o.ply", "--grid", 8, "--backend", "warp")
+    assert rc == 0, err
+    assert "CUDA" not in err, err  # Warp prints its driver line at init on a CPU-only machine
+    assert len(err.splitlines()) == 1 and err.startswith("wrote "), err
+
+
+# -- F2: no worker outlives its parent ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def big_sphere(tmp_path_factory):
+    rng = np.random.default_rng(20)
+    p = rng.normal(size=(60_000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    d = tmp_path_factory.mktemp("big")
+    np.save(d / "sphere.npy", p)
+    return d / "sphere.npy"
+
+
+def _alive(procs):
+    import psutil
+
+    out = []
+    for pr in procs:
+        try:
+            if pr.status() != psutil.STATUS_ZOMBIE:
+                out.append(pr.pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_f2_workers_die_with_parent(tmp_path, big_sphere, sig):
+    import os
+    import signal
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "out"
+    out.mkdir()
+    env = {**os.environ, "NEUSOGA_WORKERS": "2"}
+    proc = subprocess.Popen(
+        [*map(str, [sys.executable, "-m", "neusoga_warp", "reconstruct", big_sphere, "-o",
+                    out / "s.ply", "--model", out / "s.json", "--grid", 48, "--backend",
+                    "numpy", "-q"])],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    parent = psutil.Process(proc.pid)
+    workers = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = parent.children(recursive=True)
+        if len(workers) >= 2:
+            break
+        time.sleep(0.05)
+    assert len(workers) >= 2, "the observation pool never started"
+    time.sleep(0.3)  # inside the pool's work
+    assert _alive(workers), "the pool ended before the signal"
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=30)
+    rc, err = proc.returncode, err.decode()
+    deadline = time.monotonic() + 5  # PDEATHSIG is immediate; the watchdog polls every 0.5 s
+    while _alive(workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _alive(workers) == [], f"workers survived {sig}"
+    assert list(out.iterdir()) == []  # no output, no staged file
+    if sig == "SIGTERM":
+        assert rc == 128 + signal.SIGTERM
+        one_line(err, "terminated by SIGTERM")
+
+
+def test_f5_sigterm_during_npy_leaves_nothing(tmp_path):
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "v.npy"
+    proc = subprocess.Popen(
+        [*map(str, [sys.executable, "-m", "neusoga_warp", "evaluate", MODEL, "-o", out,
+                    "--grid", 400, "--backend", "numpy", "-q"])],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(".neusoga-tmp-" in p.name for p in tmp_path.iterdir()):
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "finished before the signal: make the grid larger"
+    staged = [p.name for p in tmp_path.iterdir()]
+    assert staged and all(n.startswith(".v.npy.neusoga-tmp-") for n in staged), staged
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert list(tmp_path.iterdir()) == []
+    assert os.path.exists(MODEL)
+
+
+def test_f5_stale_temp_cleaned_by_next_run(tmp_path):
+    # a staged file of a killed run: its pid is dead (a finished child's)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".o.ply.neusoga-tmp-{dead.pid}-1.ply"
+    stale.write_bytes(b"half a mesh")
+    live = tmp_path / f".x.ply.neusoga-tmp-{1}-1.ply"  # pid 1 lives: another run's, kept
+    live.write_bytes(b"in progress")
+    other = tmp_path / ".o.ply.tmp"  # not ours: kept
+    other.write_bytes(b"x")
+    rc, _, err = run("evaluate", MODEL, "-o", tmp_path / "o.ply", "--grid", 8, "-q")
+    assert rc == 0, err
+    assert not stale.exists()
+    assert live.exists() and other.exists() and (tmp_path / "o.ply").exists()
+
+
+# -- F3 / F5: full disk, multi-output commands all-or-nothing ----------------------
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs (root only; skipped where it cannot be mounted)."""
+    import os
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
+                       capture_output=True)  # fmt: skip
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+        os.rmdir(mnt)
+
+
+def _fill(folder, leave: int):
+    """Fill the file system of ``folder`` up to ``leave`` free bytes."""
+    import shutil
+
+    free = shutil.disk_usage(folder).free
+    with open(folder / "filler", "wb") as f:
+        f.write(b"\0" * max(0, free - leave))
+
+
+def test_f3_full_disk_model_write_fails_mesh_not_left(tmp_path, small_disk):
+    # sizes of the two outputs, measured on a normal disk first
+    args = ["--grid", 40, "--raster", 64, "--slices", 16, "--backend", "numpy", "-q"]
+    pts = np.random.default_rng(21).normal(size=(3000, 3))
+    np.save(tmp_path / "p.npy", pts / np.linalg.norm(pts, axis=1, keepdims=True))
+    rc, _, err = run("reconstruct", tmp_path / "p.npy", "-o", tmp_path / "m.ply", "--model",
+                     tmp_path / "m.json", *args)  # fmt: skip
+    assert rc == 0, err
+    mesh_b, model_b = (tmp_path / "m.ply").stat().st_size, (tmp_path / "m.json").stat().st_size
+    # room for the mesh, not for the model as well
+    _fill(small_disk, mesh_b + model_b // 2)
+    rc, _, err = run("reconstruct", tmp_path / "p.npy", "-o", small_disk / "m.ply", "--model",
+                     small_disk / "m.json", *args)  # fmt: skip
+    assert rc == 2
+    one_line(err, "No space left on device")
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]  # no mesh, no staged file
+
+
+def test_f3_npy_larger_than_free_space_refused(tmp_path, small_disk):
+    rc, _, err = run("evaluate", MODEL, "-o", small_disk / "v.npy", "--grid", 100)
+    assert rc == 2
+    one_line(err, "needs 3.8 MiB")
+    assert list(small_disk.iterdir()) == []
+    rc, _, err = run("evaluate", MODEL, "-o", tmp_path / "v.npy", "--grid", 20000)
+    assert rc == 2
+    one_line(err, "TiB")
+
+
+def test_f3_enospc_mid_write_is_one_line(small_disk):
+    _fill(small_disk, 20_000)
+    m = _torus()
+    big = trimesh.Trimesh(*trimesh.remesh.subdivide(m.vertices, m.faces), process=False)
+    with pytest.raises(NeusogaError, match="No space left on device"):
+        export_mesh(big, small_disk / "t.obj")
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+
+
+def test_f5_export_bad_dxf_leaves_no_svg(tmp_path):
+    rc, _, err = run("export", MODEL, "--svg", tmp_path / "svgdir", "--dxf",
+                     tmp_path / "missing" / "x.dxf")  # fmt: skip
+    assert rc == 2
+    one_line(err, "does not exist")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_f5_export_failing_late_removes_everything(tmp_path):
+    # the DXF destination is a folder named x.dxf: passes nothing early, fails on rename
+    (tmp_path / "x.dxf").mkdir()
+    rc, _, err = run("export", MODEL, "--svg", tmp_path / "a" / "b", "--bspline",
+                     tmp_path / "s.json", "--dxf", tmp_path / "x.dxf")  # fmt: skip
+    assert rc == 2, err
+    one_line(err, "is a directory")
+    assert [p.name for p in tmp_path.iterdir()] == ["x.dxf"]
+    assert list((tmp_path / "x.dxf").iterdir()) == []
+
+
+def test_f5_csg_bad_output_checked_before_work(tmp_path):
+    rc, _, err = run("csg", "union", MODEL, MODEL, "--npy", tmp_path / "v.npy", "-o",
+                     tmp_path / "missing" / "u.ply", "--grid", 16)  # fmt: skip
+    assert rc == 2
+    one_line(err, "does not exist")
+    assert list(tmp_path.iterdir()) == []
+    rc, _, err = run("csg", "union", MODEL, MODEL, "--npy", tmp_path / "v.npy", "-o",
+                     tmp_path / "u.ply", "--grid", 16)  # fmt: skip
+    assert rc == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["u.ply", "v.npy", "v.npy.json"]
