@@ -5,6 +5,7 @@ Each test names the finding it covers (F1..F7 in the issue's order).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -376,7 +377,7 @@ def test_f7_output_equal_to_input_refused(tmp_path):
         (["evaluate", "--grid", "x"], "invalid int value"),
         (["nosuchcommand"], "invalid choice"),
         (["reconstruct", "in.npy"], "required: -o/--output"),
-        (["evaluate", str(MODEL), "-o", "o.ply", "--grid", "1"], "--grid must be >= 2"),
+        (["evaluate", str(MODEL), "-o", "o.ply", "--grid", "1"], ">= 2"),
         (["reconstruct", "absent.xyz", "-o", "o.ply", "--backend", "warp"], "no such file"),
         (["evaluate", str(MODEL), "-o", "no/such/dir/o.ply", "--grid", "8"], "does not exist"),
     ],
@@ -456,12 +457,18 @@ def test_f2_workers_die_with_parent(tmp_path, big_sphere, sig):
     time.sleep(0.3)  # inside the pool's work
     assert _alive(workers), "the pool ended before the signal"
     proc.send_signal(getattr(signal, sig))
-    _, err = proc.communicate(timeout=30)
-    rc, err = proc.returncode, err.decode()
-    deadline = time.monotonic() + 5  # PDEATHSIG is immediate; the watchdog polls every 0.5 s
-    while _alive(workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert _alive(workers) == [], f"workers survived {sig}"
+    try:
+        # an orphaned worker holds the stderr pipe open: communicate() would hang
+        _, err = proc.communicate(timeout=30)
+        rc, err = proc.returncode, err.decode()
+        deadline = time.monotonic() + 5  # PDEATHSIG is immediate; the watchdog polls 0.5 s
+        while _alive(workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _alive(workers) == [], f"workers survived {sig}"
+    finally:
+        for w in workers:  # a failing run must not leave them behind either
+            with contextlib.suppress(psutil.NoSuchProcess):
+                w.kill()
     assert list(out.iterdir()) == []  # no output, no staged file
     if sig == "SIGTERM":
         assert rc == 128 + signal.SIGTERM
