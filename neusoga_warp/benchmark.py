@@ -793,8 +793,13 @@ def plot(result: dict, path) -> str | None:
     if labels:
         ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    from .io import atomic_path
+
+    try:
+        with atomic_path(path) as tmp:  # staged, renamed when whole
+            fig.savefig(tmp, dpi=120, format=Path(path).suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return None
 
 

@@ -613,3 +613,13 @@ def test_f5_csg_bad_output_checked_before_work(tmp_path):
                      tmp_path / "u.ply", "--grid", 16)  # fmt: skip
     assert rc == 0, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["u.ply", "v.npy", "v.npy.json"]
+
+
+def test_f5_report_missing_folder_refused_before_work(tmp_path):
+    pytest.importorskip("matplotlib")
+    pts = np.random.default_rng(22).normal(size=(300, 3))
+    np.save(tmp_path / "p.npy", pts)
+    rc, _, err = run("report", tmp_path / "p.npy", "-o", tmp_path / "no" / "r.png")
+    assert rc == 2
+    one_line(err, "does not exist")
+    assert [p.name for p in tmp_path.iterdir()] == ["p.npy"]

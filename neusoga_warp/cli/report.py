@@ -31,13 +31,15 @@ def cmd_report(args) -> int:
     from pathlib import Path
 
     from ..errors import NeusogaError
-    from ..io import load_points
+    from ..io import check_not_input, check_output, load_points
     from ..model import Params
     from ..tools.report import _pyplot, make_report
 
     out = Path(args.output)
     if out.suffix.lower() not in {".png", ".pdf", ".svg"}:
         raise NeusogaError(f"cannot write report {out}: use .png, .pdf or .svg")
+    check_output(out, {".png", ".pdf", ".svg"}, "report")  # folder there and writable
+    check_not_input(out, args.input)
     if args.grid < 8:
         raise NeusogaError(f"--grid must be >= 8, got {args.grid}")
     _pyplot()  # fail with the install hint before any work

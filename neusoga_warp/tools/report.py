@@ -215,8 +215,13 @@ def make_report(
     )
     fig.tight_layout(rect=(0, 0.01, 1, 0.97))
     output = Path(output)
-    fig.savefig(output, dpi=100)
-    plt.close(fig)
+    from ..io import atomic_path
+
+    try:
+        with atomic_path(output) as tmp:  # staged, renamed when whole
+            fig.savefig(tmp, dpi=100, format=output.suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return {
         "output": str(output),
         "mode": mode,
