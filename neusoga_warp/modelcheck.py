@@ -11,7 +11,7 @@ e.g. ``model file x.json: stacks[1].positions[0] is NaN``.  Checked:
 * ``transform``: ``center`` 3 finite numbers, ``|center| <= MAX_WORLD``,
   ``0 < scale <= MAX_WORLD / MAX_COORD`` (so every world point of the model,
   ``center + scale * q``, stays finite), ``rotation`` (optional) a finite 3x3;
-* ``params`` an object (its values: `Params.validate`);
+* ``params`` an object of known parameters, each valid (`Params.validate`);
 * ``views``: 3 objects with distinct ``axis`` 0, 1, 2;
 * ``stacks``: 3 objects with distinct ``axis`` 0, 1, 2, ``positions`` a
   non-empty list of finite numbers, strictly increasing, ``spacing`` finite
@@ -158,7 +158,7 @@ def check_document(doc, format_name: str, format_version: int) -> None:
             "upgrade the package",
         )
     _check_transform(_obj(_key(doc, "transform", ""), "transform"))
-    _obj(_key(doc, "params", ""), "params")
+    _check_params(_obj(_key(doc, "params", ""), "params"))
     views = _list(_key(doc, "views", ""), "views")
     _axes(views, "views")
     for i, v in enumerate(views):
@@ -171,6 +171,24 @@ def check_document(doc, format_name: str, format_version: int) -> None:
         md = _obj(doc["metadata"], "metadata")
         if _depth(md, MAX_DEPTH) > MAX_DEPTH:
             raise _Bad("metadata", f"is nested more than {MAX_DEPTH} deep")
+
+
+def _check_params(pd: dict) -> None:
+    """Each parameter on its own against `Params.validate` (the others at their defaults)."""
+    from dataclasses import fields
+
+    from .model import Params
+
+    unknown = sorted(set(pd) - {f.name for f in fields(Params)})
+    if unknown:
+        raise _Bad("params", f"holds unknown parameters {unknown}")
+    for k, v in pd.items():
+        try:
+            Params(**{k: v}).validate()
+        except NeusogaError as exc:
+            raise _Bad(f"params.{k}", f"is invalid: {exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise _Bad(f"params.{k}", f"is invalid ({type(exc).__name__}: {exc})") from None
 
 
 def _axes(items: list, name: str) -> None:

@@ -159,6 +159,11 @@ BAD_MODELS = {
         lambda d: d["transform"]["center"].__setitem__(2, 1e308),
         "transform.center[2] is beyond",
     ),
+    "param_nan": (lambda d: d["params"].__setitem__("eps", float("nan")), "params.eps is invalid"),
+    "param_unknown": (
+        lambda d: d["params"].__setitem__("zeta", 1),
+        "params holds unknown parameters ['zeta']",
+    ),
     "version_0": (lambda d: d.__setitem__("version", 0), "version 0 is not"),
     "version_true": (lambda d: d.__setitem__("version", True), "version must be an integer"),
     "two_views": (lambda d: d["views"].pop(), "views must hold 3 entries"),
