@@ -17,7 +17,9 @@ e.g. ``model file x.json: stacks[1].positions[0] is NaN``.  Checked:
   non-empty list of finite numbers, strictly increasing, ``spacing`` finite
   and > 0, as many ``sheets`` as positions;
 * every ring: a list of at least 3 ``[u, v]`` pairs of finite numbers with
-  ``|u|, |v| <= MAX_COORD``;
+  ``|u|, |v| <= MAX_COORD``, or (format 2) a base64 string of integer pairs
+  read with ``rings_encoding`` (``origin``, ``unit`` in (0, 1], ``dtype``
+  ``<i2``/``<i4``) to the same bounds;
 * ``metadata`` (optional): an object nested at most `MAX_DEPTH` deep.
 
 Coordinates are normalized: the model's domain is ``[-1, 1]^3``, so
@@ -158,15 +160,16 @@ def check_document(doc, format_name: str, format_version: int) -> None:
             "upgrade the package",
         )
     _check_transform(_obj(_key(doc, "transform", ""), "transform"))
+    enc = _check_encoding(doc.get("rings_encoding"))
     _check_params(_obj(_key(doc, "params", ""), "params"))
     views = _list(_key(doc, "views", ""), "views")
     _axes(views, "views")
     for i, v in enumerate(views):
-        _check_rings(_key(v, "rings", f"views[{i}]"), f"views[{i}].rings")
+        _check_rings(_key(v, "rings", f"views[{i}]"), f"views[{i}].rings", enc)
     stacks = _list(_key(doc, "stacks", ""), "stacks")
     _axes(stacks, "stacks")
     for i, s in enumerate(stacks):
-        _check_stack(s, f"stacks[{i}]")
+        _check_stack(s, f"stacks[{i}]", enc)
     if "metadata" in doc:
         md = _obj(doc["metadata"], "metadata")
         if _depth(md, MAX_DEPTH) > MAX_DEPTH:
@@ -226,7 +229,7 @@ def _check_transform(tr: dict) -> None:
                 _number(x, f"transform.rotation[{i}][{j}]")
 
 
-def _check_stack(s: dict, name: str) -> None:
+def _check_stack(s: dict, name: str, enc) -> None:
     pos = _list(_key(s, "positions", name), f"{name}.positions")
     if not pos:
         raise _Bad(f"{name}.positions", "is empty")
@@ -244,12 +247,56 @@ def _check_stack(s: dict, name: str) -> None:
         raise _Bad(f"{name}.sheets", f"holds {len(sheets)} sheets for {len(pos)} positions")
     for k, sh in enumerate(sheets):
         nm = f"{name}.sheets[{k}]"
-        _check_rings(_key(_obj(sh, nm), "rings", nm), f"{nm}.rings")
+        _check_rings(_key(_obj(sh, nm), "rings", nm), f"{nm}.rings", enc)
 
 
-def _check_rings(rings, name: str) -> None:
+def _check_encoding(e):
+    """``rings_encoding`` (format 2: rings stored as base64 integers): (origin, unit, dtype)."""
+    if e is None:
+        return None
+    e = _obj(e, "rings_encoding")
+    dtype = _key(e, "dtype", "rings_encoding")
+    if dtype not in ("<i2", "<i4"):
+        raise _Bad("rings_encoding.dtype", f"must be '<i2' or '<i4', got {dtype!r}"[:80])
+    origin = _number(_key(e, "origin", "rings_encoding"), "rings_encoding.origin")
+    unit = _number(_key(e, "unit", "rings_encoding"), "rings_encoding.unit")
+    if abs(origin) > MAX_COORD:
+        raise _Bad("rings_encoding.origin", f"is beyond +-{MAX_COORD:g}")
+    if not 0 < unit <= 1:
+        raise _Bad("rings_encoding.unit", f"must be in (0, 1], got {unit:g}")
+    return origin, unit, dtype
+
+
+def _decode_ring(ring: str, nm: str, enc) -> np.ndarray:
+    import base64
+    import binascii
+
+    if enc is None:
+        raise _Bad(nm, "is a string but the file has no rings_encoding")
+    origin, unit, dtype = enc
+    try:
+        raw = base64.b64decode(ring, validate=True)
+    except (binascii.Error, ValueError):
+        raise _Bad(nm, "is not valid base64") from None
+    size = np.dtype(dtype).itemsize
+    if len(raw) % (2 * size):
+        raise _Bad(nm, f"holds {len(raw)} bytes, not whole [u, v] pairs of {dtype}")
+    k = np.frombuffer(raw, dtype=dtype).astype(np.float64).reshape(-1, 2)
+    if len(k) < 3:
+        raise _Bad(nm, f"has {len(k)} vertices; a ring needs at least 3")
+    return origin + k * unit
+
+
+def _check_rings(rings, name: str, enc=None) -> None:
     for r, ring in enumerate(_list(rings, name)):
         nm = f"{name}[{r}]"
+        if isinstance(ring, str):
+            a = _decode_ring(ring, nm, enc)
+            bad = np.abs(a) > MAX_COORD
+            if bad.any():
+                j, c = (int(t) for t in np.argwhere(bad)[0])
+                raise _Bad(f"{nm}[{j}][{c}]", f"= {a[j, c]:.3g} is beyond +-{MAX_COORD:g}")
+            continue
         ring = _list(ring, nm)
         if len(ring) < 3:
             raise _Bad(nm, f"has {len(ring)} vertices; a ring needs at least 3")

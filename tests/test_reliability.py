@@ -628,3 +628,28 @@ def test_f5_report_missing_folder_refused_before_work(tmp_path):
     assert rc == 2
     one_line(err, "does not exist")
     assert [p.name for p in tmp_path.iterdir()] == ["p.npy"]
+
+
+def test_f4_encoded_rings_checked():
+    # format 2 (issue 15) may store a ring as base64 integers k: value = origin + k * unit
+    import base64
+
+    from neusoga_warp.modelcheck import _Bad, check_document
+
+    d = _doc()
+    d["version"] = 2
+    unit = 2.0**-12
+    d["rings_encoding"] = {"origin": -1.0, "unit": unit, "dtype": "<i2"}
+    ring = np.asarray(d["views"][0]["rings"][0])
+    k = np.round((ring + 1.0) / unit).astype("<i2")
+    d["views"][0]["rings"][0] = base64.b64encode(k.tobytes()).decode()
+    check_document(d, "neusoga-model", 2)  # a good encoded ring passes
+    d["views"][0]["rings"][0] = base64.b64encode(k[:2].tobytes()).decode()
+    with pytest.raises(_Bad, match=r"views\[0\].rings\[0\] has 2 vertices"):
+        check_document(d, "neusoga-model", 2)
+    d["views"][0]["rings"][0] = "not base64!"
+    with pytest.raises(_Bad, match="not valid base64"):
+        check_document(d, "neusoga-model", 2)
+    d["rings_encoding"]["unit"] = float("nan")
+    with pytest.raises(_Bad, match=r"rings_encoding\.unit is NaN"):
+        check_document(d, "neusoga-model", 2)
