@@ -233,4 +233,6 @@ def test_every_command_is_registered():
         "csg",
         "report",
         "bench",
+        "batch",
+        "mesh",
     }

@@ -1,7 +1,8 @@
 """The ``neusoga`` command line.
 
 One module per command group (`reconstruct`: reconstruct, evaluate,
-backends; `tools`: inspect, explain, export, csg; `report`; `bench`), their
+backends; `tools`: inspect, explain, export, csg; `report`; `bench`; `dist`:
+batch, mesh and evaluate's .zarr output, on Dask), their
 shared options in `options`.  Heavy imports (scikit-image, trimesh, Warp,
 PyOpenCL) happen inside the command handlers.  Every user error ends as one
 line on stderr and exit status 2 (1 for an unexpected internal error, which
@@ -13,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 from .. import __version__
-from . import bench, reconstruct, report, tools
+from . import bench, dist, reconstruct, report, tools
 from .options import CONSENSUS_MODES
 
 __all__ = ["CONSENSUS_MODES", "build_parser", "main"]
@@ -29,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--version", action="version", version=f"neusoga-warp {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    for group in (reconstruct, tools, report, bench):
+    for group in (reconstruct, tools, report, bench, dist):
         group.register(sub)
     return ap
 
