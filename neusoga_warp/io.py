@@ -267,12 +267,16 @@ def validate_points(points, source: str = "point cloud") -> np.ndarray:
     return p
 
 
-def load_points(path, *, sample: int | None = None, seed: int = 0) -> np.ndarray:
+def load_points(
+    path, *, sample: int | None = None, seed: int = 0, strict_sample: bool = False
+) -> np.ndarray:
     """Points from a file: PLY/XYZ/TXT/CSV/PTS/NPY point clouds, or a mesh sampled with ``sample``.
 
     A mesh file (OBJ, STL, OFF, GLB, or PLY with faces) needs ``sample`` (the
     number of surface points); a PLY with faces and no ``sample`` uses its
-    vertices.
+    vertices.  ``strict_sample``: ``sample`` given for a point cloud is an
+    error (the command line's ``--sample``: not silently ignored); otherwise
+    it applies to mesh inputs only (a batch over a folder of both kinds).
     """
     path = Path(path)
     if not path.exists():
@@ -298,11 +302,11 @@ def load_points(path, *, sample: int | None = None, seed: int = 0) -> np.ndarray
             arr = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise NeusogaError(f"cannot read {path}: {exc}") from None
-        if sample is not None:
+        if sample is not None and strict_sample:
             raise NeusogaError(not_a_mesh)
         return validate_points(arr, str(path))
     if ext in {".xyz", ".txt", ".csv", ".pts"}:
-        if sample is not None:
+        if sample is not None and strict_sample:
             raise NeusogaError(not_a_mesh)
         return validate_points(_read_text_points(path), str(path))
     # trimesh formats
@@ -321,7 +325,7 @@ def load_points(path, *, sample: int | None = None, seed: int = 0) -> np.ndarray
     verts = getattr(geom, "vertices", None)
     if verts is None:
         raise NeusogaError(f"cannot read {path}: no vertices found")
-    if sample is not None:
+    if sample is not None and strict_sample:
         raise NeusogaError(not_a_mesh)
     return validate_points(np.asarray(verts), str(path))
 

@@ -351,8 +351,15 @@ def test_f7_sample_on_point_cloud_refused(tmp_path):
     trimesh.PointCloud(p).export(tmp_path / "p.ply")
     for name in ("p.npy", "p.xyz", "p.ply"):
         with pytest.raises(NeusogaError, match="is a point cloud: --sample applies to mesh"):
-            load_points(tmp_path / name, sample=100)
+            load_points(tmp_path / name, sample=100, strict_sample=True)
         assert load_points(tmp_path / name).shape == (200, 3)
+        # the API default (a batch over meshes and clouds): sample applies to meshes only
+        np.testing.assert_array_equal(
+            load_points(tmp_path / name, sample=100), load_points(tmp_path / name)
+        )
+    rc, _, err = run("reconstruct", tmp_path / "p.npy", "--sample", 100, "-o", tmp_path / "o.ply")
+    assert rc == 2
+    one_line(err, "is a point cloud: --sample applies to mesh")
 
 
 def test_f7_grid_refused_before_reading(tmp_path):

@@ -103,7 +103,7 @@ def cmd_reconstruct(args) -> int:
     params = params_from(args, args.consensus)
     t0 = time.perf_counter()
     check_output_fits(GridSpec.cube(args.grid), bytes_per_voxel=4)  # before reading the points
-    points = load_points(args.input, sample=args.sample, seed=args.seed)
+    points = load_points(args.input, sample=args.sample, seed=args.seed, strict_sample=True)
     # a float32-only format that cannot hold these coordinates: refuse before the work
     check_format_holds(out, points, voxel=(points.max(0) - points.min(0)).max() / args.grid)
     t_load = time.perf_counter() - t0

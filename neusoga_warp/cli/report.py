@@ -43,7 +43,7 @@ def cmd_report(args) -> int:
     if args.grid < 8:
         raise NeusogaError(f"--grid must be >= 8, got {args.grid}")
     _pyplot()  # fail with the install hint before any work
-    pts = load_points(args.input, sample=args.sample, seed=args.seed)
+    pts = load_points(args.input, sample=args.sample, seed=args.seed, strict_sample=True)
     params = Params() if args.consensus is None else Params(consensus=args.consensus)
     info = make_report(
         pts,
