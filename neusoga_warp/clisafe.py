@@ -23,6 +23,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+from contextlib import nullcontext
 
 from .errors import NeusogaError
 
@@ -88,8 +89,11 @@ def run_command(func, args) -> int:
     from . import lifecycle
 
     lifecycle.install_signal_handlers()
+    # a command that sets ``transactional=False`` (batch: outputs appear one shape at a
+    # time) still gets staged files, one-line errors and the SIGTERM cleanup
+    txn = lifecycle.transaction() if getattr(args, "transactional", True) else nullcontext()
     try:
-        with lifecycle.transaction():
+        with txn:
             return int(func(args) or 0)
     except NeusogaError as exc:
         msg = str(exc)

@@ -84,7 +84,9 @@ def register(sub) -> None:
     add_cluster_args(p)
     add_backend_args(p)
     add_param_args(p)
-    p.set_defaults(func=cmd_batch)
+    # each shape's outputs appear as they finish (the manifest lists them; a rerun
+    # resumes): not one all-or-nothing transaction (clisafe.run_command)
+    p.set_defaults(func=cmd_batch, transactional=False)
 
     p = sub.add_parser(
         "mesh",
