@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import NeusogaError
-from .grid import GridSpec
+from .grid import GridSpec, check_output_fits
 from .model import Model, Params
 from .observe import observe_cloud
 from .progress import Progress
@@ -194,6 +194,7 @@ def reconstruct(
     timings = Timings()
     params = (params or Params()).validate()
     gspec = grid if isinstance(grid, GridSpec) else GridSpec.cube(grid)
+    check_output_fits(gspec, bytes_per_voxel=4)  # the field volume: refuse before observing
     be = get_backend(backend, device)
     if log and getattr(be, "auto_reason", None):
         log(be.auto_reason)

@@ -12,10 +12,8 @@ keeps its traceback).
 from __future__ import annotations
 
 import argparse
-import sys
 
 from .. import __version__
-from ..errors import NeusogaError
 from . import bench, dist, reconstruct, report, tools
 from .options import CONSENSUS_MODES
 
@@ -23,7 +21,9 @@ __all__ = ["CONSENSUS_MODES", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    from ..clisafe import OneLineParser
+
+    ap = OneLineParser(
         prog="neusoga",
         description="NeuSOGA3D: point clouds to watertight solids and explainable symbolic models.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -36,28 +36,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from ..clisafe import quiet_warp_init, run_command
+
     ap = build_parser()
     args = ap.parse_args(argv)
     if not getattr(args, "func", None):
         ap.print_help()
         return 2
-    try:
-        return int(args.func(args) or 0)
-    except NeusogaError as exc:
-        print(f"neusoga: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        # output piped into e.g. `head`: not an error of ours; silence the
-        # interpreter's flush of the closed pipe at exit
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except KeyboardInterrupt:
-        print("neusoga: interrupted", file=sys.stderr)
-        return 130
-    except MemoryError:
-        print(
-            "neusoga: error: out of memory; use a smaller --grid or --max-memory", file=sys.stderr
-        )
-        return 2
+    if getattr(args, "backend", None) in ("auto", "warp") or args.command == "backends":
+        quiet_warp_init(verbose=bool(getattr(args, "verbose", False)))
+    # one line on stderr for every failure; all outputs or none; SIGTERM cleans up
+    return run_command(args.func, args)

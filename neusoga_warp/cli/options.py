@@ -13,7 +13,6 @@ from dataclasses import fields
 from pathlib import Path
 
 from ..backends import BACKEND_NAMES
-from ..errors import NeusogaError
 from ..model import Params
 from ..reference.consensus import CONSENSUS_MODES
 
@@ -144,12 +143,6 @@ def memory(args):
 
 def check_output(path: Path, allowed: set[str], what: str) -> None:
     """Refuse an output of unknown format or in a missing / unwritable folder, before any work."""
-    from ..io import atomic_path
+    from ..io import check_output as check
 
-    path = Path(path)
-    if path.suffix.lower() not in allowed:
-        raise NeusogaError(
-            f"cannot write {what} {path}: unknown format {path.suffix or '(none)'}; use one of "
-            + ", ".join(sorted(allowed))
-        )
-    atomic_path(path)  # checks the directory is there and writable, creates nothing
+    check(path, allowed, what)

@@ -85,20 +85,27 @@ def register(sub) -> None:
 
 def cmd_reconstruct(args) -> int:
     from ..backends import get_backend
-    from ..io import load_points
+    from ..grid import GridSpec, check_output_fits
+    from ..io import check_not_input, load_points
     from ..mesh import MESH_FORMATS, export_mesh, mesh_stats
+    from ..meshio import check_format_holds
     from ..model import save_model
     from ..pipeline import reconstruct
 
     out = Path(args.output)
     check_output(out, MESH_FORMATS, "mesh")
+    check_not_input(out, args.input)
     if args.model:
         check_output(Path(args.model), {".json"}, "model")
+        check_not_input(args.model, args.input, out)
     if args.grid < 2:
         raise NeusogaError(f"--grid must be >= 2, got {args.grid}")
     params = params_from(args, args.consensus)
     t0 = time.perf_counter()
-    points = load_points(args.input, sample=args.sample, seed=args.seed)
+    check_output_fits(GridSpec.cube(args.grid), bytes_per_voxel=4)  # before reading the points
+    points = load_points(args.input, sample=args.sample, seed=args.seed, strict_sample=True)
+    # a float32-only format that cannot hold these coordinates: refuse before the work
+    check_format_holds(out, points, voxel=(points.max(0) - points.min(0)).max() / args.grid)
     t_load = time.perf_counter() - t0
     log(args, f"read {len(points)} points from {args.input}")
     be = get_backend(args.backend, args.device)
@@ -121,7 +128,7 @@ def cmd_reconstruct(args) -> int:
 
         log(args, describe(auto))
     t1 = time.perf_counter()
-    export_mesh(res.mesh, out)
+    export_mesh(res.mesh, out, voxel=res.model.scale * min(res.grid.spacing))
     res.model.metadata.update(
         {
             "mesh_vertices": len(res.mesh.vertices),
@@ -150,7 +157,7 @@ def cmd_evaluate(args) -> int:
 
     from ..backends import get_backend
     from ..grid import GridSpec, check_output_fits
-    from ..io import atomic_path
+    from ..io import atomic_path, check_not_input, reserve
     from ..mesh import MESH_FORMATS, export_mesh, mesh_from_field, mesh_stats
     from ..model import load_model
     from ..progress import Progress
@@ -159,6 +166,7 @@ def cmd_evaluate(args) -> int:
     if out.suffix.lower() == ".zarr":  # bricked on Dask (cli/dist.py)
         return dist.evaluate_zarr(args)
     check_output(out, MESH_FORMATS | {".npy"}, "output")
+    check_not_input(out, args.model)
     model = load_model(args.model)
     if args.consensus:
         model.params.consensus = args.consensus
@@ -171,8 +179,10 @@ def cmd_evaluate(args) -> int:
     prog = Progress(grid.shape[0], "field", enabled=False if args.quiet else None)
     if out.suffix.lower() == ".npy":
         # memory-mapped output: the volume never has to fit in memory
-        with atomic_path(out) as tmp:
+        nbytes = 128 + 4 * grid.size  # the .npy header and float32 samples
+        with atomic_path(out, size=nbytes) as tmp:
             vol = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32, shape=grid.shape)
+            reserve(tmp, nbytes)  # a sparse memmap on a full disk would die of SIGBUS
             be.evaluate_grid(model, grid, out=vol, max_memory=memory(args), progress=prog)
             vol.flush()
             del vol
@@ -188,7 +198,7 @@ def cmd_evaluate(args) -> int:
     prog.close()
     t_field = time.perf_counter() - t0
     mesh = mesh_from_field(vol, grid, model.center, model.scale, rotation=model.rotation)
-    export_mesh(mesh, out)
+    export_mesh(mesh, out, voxel=model.scale * min(grid.spacing))
     st = mesh_stats(mesh)
     log(
         args,

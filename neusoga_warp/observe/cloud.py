@@ -153,7 +153,18 @@ def _pool(workers: int):
     methods = mp.get_all_start_methods()
     if "fork" not in methods:
         return None  # spawn would re-import everything per worker: not worth it for ~1 s of work
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+    from .. import lifecycle
+
+    # the workers die with this process however it ends (lifecycle.worker_init:
+    # parent-death signal + watchdog); SIGTERM here kills them first
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("fork"),
+        initializer=lifecycle.worker_init,
+        initargs=(os.getpid(),),
+    )
+    lifecycle.register_pool(pool)
+    return pool
 
 
 def run_images(tasks: list[ImageTask], workers: int, progress: Progress):
