@@ -20,7 +20,7 @@ from .model import Params
 
 PARAM_HELP = {
     "n": "smoothness order of H(s, n), 1..8 (C^(n-1))",
-    "delta_px": "contour smoothing width delta, in raster pixels",
+    "delta_px": "contour smoothing width delta, in raster pixels (0: from the data)",
     "eps": "CSG soft-min blending radius eps (field units)",
     "tau": "PSPS transition fraction tau, in (0, 1]",
     "gamma": "slab overlap gamma (slab half-width = gamma * slice spacing)",
@@ -29,6 +29,8 @@ PARAM_HELP = {
     "consensus": "final field: hull (Phase I), intersection (the paper), vote, "
     "auto (whichever of vote, intersection and hull fits the points best)",
     "simplify_px": "polygon simplification tolerance, pixels",
+    "fit": "rings fitted to the points as control polygons, or the raster contour",
+    "corner_deg": "turning angle (degrees) that keeps a fitted vertex as a sharp corner",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",
@@ -48,7 +50,7 @@ PARAM_HELP = {
     "for objects not aligned with the axes; the mesh is mapped back to world)",
 }
 #: choices of the str parameters that have a fixed set of values
-PARAM_CHOICES = {"frame": ["axes", "pca"]}
+PARAM_CHOICES = {"frame": ["axes", "pca"], "fit": ["points", "raster"]}
 
 
 def _log(args, msg: str) -> None:

@@ -9,6 +9,7 @@ rotation is the identity unless the model was built with
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import os
@@ -24,10 +25,22 @@ from .reference.sheet import sheet_edges
 from .reference.transition import check_order
 
 FORMAT_NAME = "neusoga-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
 AXIS_NAMES = ("x", "y", "z")
 FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
+FITS = ("points", "raster")  # Params.fit: rings fitted to the points, or the raster contour
+RING_SUBPIXEL = 64  # ring coordinates are stored in units of 1/64 pixel (`ring_unit`)
+
+
+def ring_unit(raster: int) -> float:
+    """The quantum of stored ring coordinates: ``(2 / R) / RING_SUBPIXEL`` (plane units).
+
+    Observation snaps every fitted vertex to ``-1 + k * ring_unit(R)``
+    (integer k), which the file stores as integers: save + load is lossless.
+    """
+    return (2.0 / raster) / RING_SUBPIXEL
+
 
 __all__ = [
     "AXIS_NAMES",
@@ -49,7 +62,10 @@ class Params:
     """Every SPEC parameter with its default (SPEC symbols in brackets)."""
 
     n: int = 2  # smoothness order of H [n]
-    delta_px: float = 1.0  # contour smoothing width in pixels [delta = delta_px * 2 / R]
+    # contour smoothing width in pixels [delta = delta_px * 2 / R]; 0 = auto: derived
+    # during observation from the contour displacement between slices
+    # (observe.fit.auto_delta_px) and stored resolved in the model
+    delta_px: float = 0.0
     eps: float = 0.2  # CSG blending radius [eps]
     tau: float = 1.0  # PSPS transition fraction [tau]
     gamma: float = 0.75  # slab overlap [gamma]
@@ -75,6 +91,10 @@ class Params:
     # 2*mend_px+1 px wide (0: off)
     mend_px: int = 2
     frame: str = "axes"  # slicing frame: "axes" (world axes) | "pca" (principal axes, `pca_frame`)
+    # rings: "points" = contours fitted to the points, stored as control polygons
+    # (observe.fit); "raster" = the pixel-lattice contour (format-1 files)
+    fit: str = "points"
+    corner_deg: float = 50.0  # turning angle that makes a fitted vertex a corner (fit="points")
 
     @property
     def pixel(self) -> float:
@@ -95,8 +115,8 @@ class Params:
             raise NeusogaError(str(exc)) from None
         checks = [
             (
-                _finite_pos(self.delta_px),
-                f"delta_px must be a finite number > 0, got {self.delta_px}",
+                _finite(self.delta_px) and self.delta_px >= 0,
+                f"delta_px must be a finite number > 0 (or 0: auto), got {self.delta_px}",
             ),
             (_finite_pos(self.eps), f"eps must be a finite number > 0, got {self.eps}"),
             (
@@ -154,6 +174,14 @@ class Params:
                 and (self.outlier_ratio == 0 or self.outlier_ratio >= 1),
                 f"outlier_ratio must be 0 (no outlier filter) or a number >= 1, "
                 f"got {self.outlier_ratio}",
+            ),
+            (
+                isinstance(self.fit, str) and self.fit in FITS,
+                f"fit must be one of {', '.join(FITS)}, got {self.fit!r}",
+            ),
+            (
+                _finite(self.corner_deg) and 0 < self.corner_deg <= 180,
+                f"corner_deg must be a number in (0, 180], got {self.corner_deg}",
             ),
             (
                 isinstance(self.frame, str) and self.frame in FRAMES,
@@ -310,6 +338,10 @@ class Model:
         for a, st in enumerate(self.stacks):
             if st.axis != a:
                 raise NeusogaError(f"stack {a} is along axis {st.axis}; expected {a}")
+        if not _finite_pos(self.params.delta_px):
+            raise NeusogaError(
+                f"model delta_px must be resolved to a number > 0, got {self.params.delta_px}"
+            )
         if not (np.all(np.isfinite(self.center)) and _finite_pos(self.scale)):
             raise NeusogaError("model transform must be finite with scale > 0")
 
@@ -366,13 +398,24 @@ class Model:
 
     # -- JSON ---------------------------------------------------------------
     def to_dict(self) -> dict:
+        """The file form (format 2).
+
+        A ring whose vertices all lie on the grid ``-1 + k * unit`` (every
+        ring observation writes, `ring_unit`) is stored as one base64 string of
+        the little-endian integers ``k`` (u0, v0, u1, v1, ...); any other ring
+        (edited, synthetic) as a list of ``[u, v]`` floats.  ``rings_encoding``
+        says how to read the strings.  Both forms load to the same float64
+        values: save + load is lossless.
+        """
+        enc = RingEncoding.for_model(self)
         return {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "transform": self._transform_dict(),
             "params": self.params.to_dict(),
+            "rings_encoding": enc.to_dict(),
             "views": [
-                {"axis": a, "name": VIEW_NAMES[a], "rings": _rings_out(s)}
+                {"axis": a, "name": VIEW_NAMES[a], "rings": enc.rings_out(s)}
                 for a, s in enumerate(self.views)
             ],
             "stacks": [
@@ -381,7 +424,7 @@ class Model:
                     "name": AXIS_NAMES[st.axis],
                     "positions": st.positions.tolist(),
                     "spacing": st.spacing,
-                    "sheets": [{"rings": _rings_out(s)} for s in st.sheets],
+                    "sheets": [{"rings": enc.rings_out(s)} for s in st.sheets],
                 }
                 for st in self.stacks
             ],
@@ -408,7 +451,11 @@ class Model:
                 f"{source}: model format version {ver} is newer than this neusoga-warp "
                 f"supports ({FORMAT_VERSION}); upgrade the package"
             )
+        if ver not in MIGRATIONS and ver != FORMAT_VERSION:
+            raise NeusogaError(f"{source}: unknown model format version {ver}")
         try:
+            d = migrate(d)
+            enc = RingEncoding.from_dict(d.get("rings_encoding"))
             known = {f.name for f in fields(Params)}
             pd = d["params"]
             unknown = set(pd) - known
@@ -417,17 +464,22 @@ class Model:
             # a file without chord_factor predates the scallop chords: its
             # sheets were observed without them (Params.to_dict)
             # likewise a file without outlier_ratio predates the outlier filter
-            old = {"chord_factor": 0.0, "outlier_ratio": 0.0, "sheet_px": 0, "mend_px": 0}
+            old = {
+                "chord_factor": 0.0,
+                "outlier_ratio": 0.0,
+                "sheet_px": 0,
+                "mend_px": 0,
+            }
             params = Params(**{**old, **pd}).validate()
             views = [
-                Sheet(_rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])
+                Sheet(enc.rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])
             ]
             stacks = [
                 Stack(
                     axis=int(s["axis"]),
                     positions=np.asarray(s["positions"], dtype=np.float64),
                     spacing=float(s["spacing"]),
-                    sheets=[Sheet(_rings_in(sh["rings"])) for sh in s["sheets"]],
+                    sheets=[Sheet(enc.rings_in(sh["rings"])) for sh in s["sheets"]],
                 )
                 for s in sorted(d["stacks"], key=lambda s: s["axis"])
             ]
@@ -455,18 +507,88 @@ class Model:
         return model
 
 
-def _rings_out(sheet: Sheet) -> list:
-    return [r.tolist() for r in sheet.rings]
+def _migrate_1_to_2(d: dict) -> dict:
+    """Format 1 -> 2: rings may be integer strings (`RingEncoding`); ``params.fit`` exists.
+
+    Every format-1 file was observed with the raster contours, so its
+    ``fit`` is ``"raster"``; its rings are float lists, which format 2 reads
+    as they are.
+    """
+    d = dict(d)
+    d["params"] = {**d["params"], "fit": d["params"].get("fit", "raster")}
+    d["version"] = 2
+    return d
 
 
-def _rings_in(rings) -> list[np.ndarray]:
-    out = []
-    for r in rings:
-        a = np.asarray(r, dtype=np.float64)
+#: version v -> the function that turns a version-v dict into version v + 1
+MIGRATIONS = {1: _migrate_1_to_2}
+
+
+def migrate(d: dict) -> dict:
+    """A model dict of any known version -> the current one, migrations applied in order."""
+    ver = d["version"]
+    while ver < FORMAT_VERSION:
+        d = MIGRATIONS[ver](d)
+        if d["version"] != ver + 1:  # a migration must advance by exactly one
+            raise AssertionError(f"migration from version {ver} wrote version {d['version']}")
+        ver = d["version"]
+    return d
+
+
+@dataclass(frozen=True)
+class RingEncoding:
+    """Integer ring coordinates of a model file: ``value = origin + k * unit``."""
+
+    unit: float
+    origin: float = -1.0
+    dtype: str = "<i2"  # "<i2" while every k fits, else "<i4"
+
+    @classmethod
+    def for_model(cls, model: Model) -> RingEncoding:
+        unit = ring_unit(model.params.raster)
+        big = (2.0 / unit) + 2 > np.iinfo(np.int16).max
+        return cls(unit=unit, dtype="<i4" if big else "<i2")
+
+    def to_dict(self) -> dict:
+        return {"origin": self.origin, "unit": self.unit, "dtype": self.dtype}
+
+    @classmethod
+    def from_dict(cls, d) -> RingEncoding | None:
+        if d is None:
+            return cls(unit=1.0)  # a file without integer rings (format 1 migrated)
+        if d.get("dtype") not in ("<i2", "<i4"):
+            raise ValueError(f"unknown ring dtype {d.get('dtype')!r}")
+        return cls(unit=float(d["unit"]), origin=float(d["origin"]), dtype=d["dtype"])
+
+    def encode(self, ring: np.ndarray):
+        """Base64 of the integers k when ``ring`` is exactly on the grid, else a float list."""
+        k = np.round((ring - self.origin) / self.unit)
+        info = np.iinfo(np.dtype(self.dtype))
+        if (
+            np.all(self.origin + k * self.unit == ring)
+            and k.min() >= info.min
+            and k.max() <= info.max
+        ):
+            return base64.b64encode(k.astype(self.dtype).tobytes()).decode("ascii")
+        return ring.tolist()
+
+    def decode(self, r) -> np.ndarray:
+        if isinstance(r, str):
+            k = np.frombuffer(base64.b64decode(r, validate=True), dtype=self.dtype)
+            if len(k) % 2:
+                raise ValueError("an integer ring must hold an even count of coordinates")
+            a = self.origin + k.astype(np.float64).reshape(-1, 2) * self.unit
+        else:
+            a = np.asarray(r, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != 2 or len(a) < 3:
             raise ValueError("a ring must be a list of at least 3 [u, v] vertices")
-        out.append(a)
-    return out
+        return a
+
+    def rings_out(self, sheet: Sheet) -> list:
+        return [self.encode(r) for r in sheet.rings]
+
+    def rings_in(self, rings) -> list[np.ndarray]:
+        return [self.decode(r) for r in rings]
 
 
 def save_model(model: Model, path) -> Path:

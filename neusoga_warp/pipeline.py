@@ -103,7 +103,9 @@ def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | No
     )
 
 
-def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, float]:
+def observe_mask(
+    mask: np.ndarray, params: Params, pts: np.ndarray | None = None
+) -> tuple[Sheet, int, float, float]:
     """Raster mask -> (sheet, closing radius, solidify seconds, trace seconds) (SPEC 6.4, 6.5).
 
     A pure function of its arguments: the pool runs it in worker processes.
@@ -111,11 +113,17 @@ def observe_mask(mask: np.ndarray, params: Params) -> tuple[Sheet, int, float, f
     box = crop_box(mask, params)
     if box is None:
         return Sheet([]), 0, 0.0, 0.0
-    return _observe_crop(mask[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params)
+    return _observe_crop(
+        mask[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params, False, pts
+    )
 
 
 def _observe_crop(
-    crop: np.ndarray, offset: tuple[int, int], params: Params, keep_mask: bool = False
+    crop: np.ndarray,
+    offset: tuple[int, int],
+    params: Params,
+    keep_mask: bool = False,
+    pts: np.ndarray | None = None,
 ):
     t0 = time.perf_counter()
     sol = solidify(
@@ -127,12 +135,64 @@ def _observe_crop(
         sheet_px=params.sheet_px,
     )
     t1 = time.perf_counter()
-    rings = mask_to_rings(
-        sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=offset
-    )
+    rings = trace_rings(sol.mask, offset, params, pts)
     out = Sheet(rings), sol.radius, t1 - t0, time.perf_counter() - t1
     # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
     return (*out, (np.packbits(sol.mask), sol.mask.shape, offset)) if keep_mask else out
+
+
+def trace_rings(
+    solid: np.ndarray, offset: tuple[int, int], params: Params, pts: np.ndarray | None
+) -> list[np.ndarray]:
+    """A solid (crop) -> its stored rings (SPEC 6.5).
+
+    ``params.fit == "points"``: the dense traced contour fitted to the image's
+    points ``pts`` ((m, 2) plane coordinates, or (m, 3) with the slab
+    coordinate relative to the slice as the third column) and reduced to a
+    control polygon (`neusoga_warp.observe.fit`), coordinates quantized to
+    the model grid (`quantize_rings`).  ``"raster"``: the pixel-lattice
+    contour simplified with ``simplify_px`` (the behaviour of format-1 files).
+    """
+    if params.fit != "points":
+        return mask_to_rings(
+            solid, simplify_px=params.simplify_px, raster=params.raster, offset=offset
+        )
+    from .observe.fit import fit_rings
+
+    dense = mask_to_rings(solid, simplify_px=0.0, raster=params.raster, offset=offset)
+    uv = w = None
+    if pts is not None and len(pts):
+        uv = pts[:, :2].astype(np.float64)
+        w = pts[:, 2].astype(np.float64) if pts.shape[1] > 2 else None
+    rings = fit_rings(
+        dense, uv, pixel=params.pixel, w=w, tol_px=params.simplify_px, corner_deg=params.corner_deg
+    )
+    return quantize_rings(rings, params.raster)
+
+
+def quantize_rings(rings: list[np.ndarray], raster: int) -> list[np.ndarray]:
+    """Rings snapped to the model grid ``-1 + k * unit`` (`neusoga_warp.model.ring_unit`).
+
+    Observation stores these exact values, so the compact file form
+    (integers k) is lossless; rings that collapse (< 3 distinct vertices or
+    no area) are dropped.
+    """
+    from .model import ring_unit
+    from .observe.contours import signed_area
+
+    unit = ring_unit(raster)
+    out = []
+    for r in rings:
+        k = np.round((np.asarray(r, np.float64) + 1.0) / unit)
+        keep = np.any(k != np.roll(k, 1, axis=0), axis=1)
+        k = k[keep]
+        if len(k) < 3:
+            continue
+        q = -1.0 + k * unit
+        if abs(signed_area(q)) < 1e-15:
+            continue
+        out.append(np.ascontiguousarray(q))
+    return out
 
 
 def _observe_task(task):
@@ -148,7 +208,7 @@ def observe_plane(
     """Points in one plane -> oriented rings (SPEC 6.2, 6.4, 6.5). Returns (sheet, radius)."""
     with _timer(timings, f"{stage}rasterize"):
         mask = rasterize(uv, params.raster, min_count=params.min_points_px)
-    sheet, r, ts, tt = observe_mask(mask, params)
+    sheet, r, ts, tt = observe_mask(mask, params, uv)
     if timings is not None:
         timings.add(f"{stage}solidify", ts)
         timings.add(f"{stage}trace+simplify", tt)
@@ -284,13 +344,16 @@ def _observe_cloud(points, params, progress, timings, workers):
     # the view along axis a and the slices along axis a share one plane: the
     # flat pixel index of every point in it is computed once
     plane_pix = []
+    fit = params.fit == "points"
+    slab_pts = [[], [], []]  # per axis and slice: (m, 3) float32 (u, v, w - alpha) or None
     for a in range(3):
         with _timer(timings, f"view {VIEW_NAMES[a]}: rasterize"):
             u, v = PLANE_AXES[a]
             pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
-            tasks.append(_crop_task(mask, params))
+            view_pts = q[:, [u, v]].astype(np.float32) if fit else None
+            tasks.append((*_crop_task(mask, params), False, view_pts))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
@@ -300,13 +363,19 @@ def _observe_cloud(points, params, progress, timings, workers):
             layouts.append(lay)
             pix = plane_pix[a][lay.order]
             plane_pix[a] = None
-            for i0, i1 in lay.bounds:
+            qs = q[lay.order][:, [*PLANE_AXES[a], a]] if fit else None
+            for (i0, i1), alpha in zip(lay.bounds, lay.positions, strict=True):
                 counts[a].append(int(i1 - i0))
+                sp = None
+                if fit and i1 > i0:
+                    sp = qs[i0:i1].astype(np.float32)
+                    sp[:, 2] = qs[i0:i1, 2] - alpha
+                slab_pts[a].append(sp)
                 if i1 == i0:
                     tasks.append((None, (0, 0), params, keep))
                 else:
                     mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append((*_crop_task(mask, params), keep))
+                    tasks.append((*_crop_task(mask, params), keep, sp))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
     progress.total = len(tasks)
@@ -331,7 +400,7 @@ def _observe_cloud(points, params, progress, timings, workers):
         sheets = [r[0] for r in part]
         if keep:
             with _timer(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
-                mended = mend_stack([r[4] for r in part], params)
+                mended = mend_stack([r[4] for r in part], params, slab_pts[lay.axis])
             for i, sh in mended.items():
                 sheets[i] = sh
             n_mended.append(len(mended))
@@ -355,6 +424,15 @@ def _observe_cloud(points, params, progress, timings, workers):
     }
     if keep:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
+    if params.delta_px == 0:  # auto: from the slices just observed (observe.fit.auto_delta_px)
+        from dataclasses import replace
+
+        from .observe.fit import auto_delta_px
+
+        with _timer(timings, "delta auto"):
+            d, why = auto_delta_px(stacks, params.pixel)
+        params = replace(params, delta_px=round(d, 3))
+        meta["delta_auto"] = why
     model = Model(
         center=c,
         scale=s,
@@ -367,12 +445,13 @@ def _observe_cloud(points, params, progress, timings, workers):
     return model, points
 
 
-def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
+def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[int, Sheet]:
     """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
 
     ``solids``: per slice ``(np.packbits(crop), crop.shape, (i0, j0))`` of its
     solid area, or None for an empty slice.  Each slice is compared with its
     two neighbours as observed (a mended slice does not mend the next).
+    ``pts``: per slice the points its rings are fitted to (`trace_rings`), or None.
     """
     R = params.raster
 
@@ -393,11 +472,11 @@ def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
             new = mend_between(prev, here, nxt, params.mend_px)
             if new is not None:
                 box = crop_box(new, params)
-                rings = mask_to_rings(
+                rings = trace_rings(
                     new[box[0] : box[1], box[2] : box[3]],
-                    simplify_px=params.simplify_px,
-                    raster=R,
-                    offset=(box[0], box[2]),
+                    (box[0], box[2]),
+                    params,
+                    pts[i] if pts else None,
                 )
                 out[i] = Sheet(rings)
         prev, cur = cur, nxt

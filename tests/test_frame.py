@@ -168,7 +168,7 @@ def test_pca_model_maps_and_round_trips(tmp_path):
     # JSON: rotation under "transform", frame under "params"; exact round trip
     path = save_model(model, tmp_path / "m.json")
     d = json.loads(path.read_text())
-    assert d["version"] == 1
+    assert d["version"] == 2  # format 2 (integer rings, issue 14)
     assert d["transform"]["rotation"] == R.tolist()
     assert d["params"]["frame"] == "pca"
     back = load_model(path)

@@ -1,0 +1,389 @@
+"""Contours fitted to the points: sub-pixel rings and compact control polygons (issue 14).
+
+The traced contour of a solid mask lies on the pixel lattice (`mask_to_rings`
+with no simplification): its vertices sit on pixel edges, half a pixel
+outside the boundary points on average, and a sloped surface shows as steps.
+`fit_rings` moves it to where the points of its own image are and stores it
+as a short control polygon:
+
+1. **resample and smooth.**  Each ring is resampled at ``STEP_PX`` along its
+   arc length and smoothed by a circular Gaussian (``SMOOTH_PX``), which takes
+   the staircase out; tangents and outward normals come from the smoothed
+   curve (outer rings run counter-clockwise and holes clockwise, SPEC 2, so
+   ``(t_v, -t_u)`` points out of the solid for both).
+2. **offset along the normal to the points.**  For every sample, the points
+   within ``reach`` (a few times the local point spacing) of it, weighted by a
+   Gaussian of their distance along the tangent, give the normal offset of the
+   boundary: a weighted least-squares line ``offset = a + b (w - alpha)`` in
+   the slab coordinate ``w`` when the image is a slab (so a sloped surface's
+   band of points gives its section *at the slice position*, ``a``), the
+   weighted mean otherwise.  Two passes, each re-centred on the last estimate.
+   Points farther than ``reach`` from the ring (inside the solid, or across a
+   narrow gap) never pull it; a sample with no points near it keeps the
+   raster's position.  The offsets are smoothed along the ring by normalized
+   convolution (weights = the point support).
+3. **corners.**  Where the smoothed curve turns by more than ``corner_deg``
+   over a window of ``CORNER_WINDOW_PX`` on each side (a local maximum of the
+   turning angle), the vertex is a corner: it is put at the intersection of
+   the straight lines fitted to the fitted curve on its two sides, so the
+   smoothing does not round CAD edges, and it is kept as a control vertex.
+4. **control polygon.**  Douglas-Peucker with tolerance ``tol_px`` on each
+   chain between corners.  The sheet of SPEC 2 evaluates the polygon itself
+   (straight edges, corners rounded over ``delta``), so the tolerance bounds
+   the distance between the polygon and the fitted curve; the caller chooses
+   it as a fraction of the point spacing.
+
+Everything is vectorized per ring (FFT smoothing, one k-d tree query of all
+samples of a ring); an image's rings take about a millisecond each.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from .simplify import approximate_polygons
+
+STEP_PX = 0.75  # resampling step along each ring, pixels
+SMOOTH_PX = 2.0  # Gaussian smoothing of the traced ring, pixels (sigma along the arc)
+OFFSET_SMOOTH_PX = 2.0  # smoothing of the fitted offsets along the ring, pixels (at least)
+OFFSET_SMOOTH_SPACINGS = 2.0  # ... and at least this many point spacings
+CORNER_WINDOW_PX = 2.5  # half-window of the turning angle, pixels
+TOL_SPACINGS = 0.5  # the control polygon's tolerance, in point spacings (at least)
+NEIGHBOURS = 12  # points per sample considered (k-d tree query)
+
+
+def point_spacing(uv: np.ndarray) -> float:
+    """Median nearest-neighbour distance of 2-D points (their units); 0 for < 2 points."""
+    from scipy.spatial import cKDTree
+
+    if len(uv) < 2:
+        return 0.0
+    d, _ = cKDTree(uv).query(uv, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def _resample(ring: np.ndarray, step: float) -> np.ndarray:
+    """A closed ring resampled at (about) ``step`` along its arc length."""
+    closed = np.vstack([ring, ring[:1]])
+    seg = np.hypot(*np.diff(closed, axis=0).T)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    total = s[-1]
+    m = max(8, math.ceil(total / step))
+    t = np.arange(m) * (total / m)
+    return np.stack([np.interp(t, s, closed[:, 0]), np.interp(t, s, closed[:, 1])], axis=1)
+
+
+def _smooth_periodic(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Circular Gaussian smoothing along axis 0 (sigma in samples), by FFT."""
+    if sigma <= 0:
+        return x
+    m = len(x)
+    f = np.fft.rfftfreq(m)
+    g = np.exp(-2.0 * (math.pi * sigma * f) ** 2)
+    return np.fft.irfft(np.fft.rfft(x, axis=0) * (g[:, None] if x.ndim == 2 else g), n=m, axis=0)
+
+
+def _turning(c: np.ndarray, k: int) -> np.ndarray:
+    """Turning angle (radians, signed: > 0 turns left) between the chords c[i-k]->c[i]->c[i+k]."""
+    a = c - np.roll(c, k, axis=0)
+    b = np.roll(c, -k, axis=0) - c
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    dot = (a * b).sum(axis=1)
+    return np.arctan2(cross, dot)
+
+
+def _line_fit(p: np.ndarray):
+    """(centroid, unit direction) of the total-least-squares line through points p."""
+    c = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    return c, vt[0]
+
+
+def _intersect(c0, d0, c1, d1):
+    den = d0[0] * d1[1] - d0[1] * d1[0]
+    if abs(den) < 1e-3:
+        return None
+    t = ((c1[0] - c0[0]) * d1[1] - (c1[1] - c0[1]) * d1[0]) / den
+    return c0 + t * d0
+
+
+def fit_ring(
+    ring: np.ndarray,
+    tree,
+    pts: np.ndarray,
+    w: np.ndarray | None,
+    *,
+    reach: float,
+    sigma_t: float,
+    smooth: float,
+    corner_deg: float,
+    tol: float,
+) -> np.ndarray | None:
+    """One dense ring (pixel units) -> its control polygon (pixel units), or None if degenerate.
+
+    ``tree``: k-d tree of ``pts`` (pixel units) or None (no points: smoothing only);
+    ``w``: the points' slab coordinate relative to the slice (pixels), or None.
+    """
+    c = _resample(ring, STEP_PX)
+    m = len(c)
+    s = _smooth_periodic(c, SMOOTH_PX / STEP_PX)
+    tan = np.roll(s, -1, axis=0) - np.roll(s, 1, axis=0)
+    tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
+    nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)
+    fitted = s
+    if tree is not None and len(pts):
+        k = min(NEIGHBOURS, len(pts))
+        # one query (reach widened by the largest offset a pass may add), two passes
+        dist, idx = tree.query(s, k=k, distance_upper_bound=2.0 * reach)
+        near = np.isfinite(dist)
+        idx = np.where(near, idx, 0)
+        d0 = pts[idx] - s[:, None, :]
+        o0 = (d0 * nrm[:, None, :]).sum(axis=2)
+        t = (d0 * tan[:, None, :]).sum(axis=2)
+        gt = np.where(near, np.exp(-0.5 * (t / sigma_t) ** 2), 0.0)
+        x = np.where(near, w[idx], 0.0) if w is not None else None
+        off = np.zeros(m)
+        sig = smooth / STEP_PX
+        for _ in range(2):
+            o = o0 - off[:, None]
+            g = np.where(np.abs(o) < reach, gt, 0.0)
+            sw = g.sum(axis=1)
+            sy = (g * o).sum(axis=1)
+            a = sy / np.maximum(sw, 1e-12)
+            if x is not None:
+                sx = (g * x).sum(axis=1)
+                sxx = (g * x * x).sum(axis=1)
+                sxy = (g * x * o).sum(axis=1)
+                var = sw * sxx - sx * sx
+                # ridge on the slope: a narrow spread of w falls back to the mean
+                lam = sw * sw * 0.25
+                b = (sw * sxy - sx * sy) / np.maximum(var + lam, 1e-12)
+                a = (sy - b * sx) / np.maximum(sw, 1e-12)
+            a = np.clip(a, -reach, reach)
+            # normalized convolution along the ring at two scales: samples with
+            # few points borrow the offset of their neighbours; none at all
+            # (far from every point) -> offset 0 (the raster's position)
+            num = _smooth_periodic(np.stack([sw * a, sw], axis=1), sig)
+            wide = _smooth_periodic(np.stack([sw * a, sw], axis=1), 4.0 * sig)
+            off = off + (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
+        fitted = s + off[:, None] * nrm
+    # corners: local maxima of |turning| above the threshold
+    kw = max(2, round(CORNER_WINDOW_PX / STEP_PX))
+    turn = np.abs(_turning(s, kw))
+    thr = math.radians(corner_deg)
+    corners = []
+    if m > 6 * kw:
+        cand = np.flatnonzero(turn > thr)
+        if len(cand):
+            win = np.max(
+                np.stack([np.roll(turn, j) for j in range(-kw, kw + 1)]), axis=0
+            )  # local maximum over +-kw
+            cand = cand[turn[cand] >= win[cand]]
+            last = -(10**9)
+            for i in cand:  # plateaus: one corner per run
+                if i - last > kw:
+                    corners.append(int(i))
+                    last = i
+            if len(corners) > 1 and corners[-1] - corners[0] > m - kw:
+                corners.pop()
+    fitted = fitted.copy()
+    for i in corners:
+        left = fitted[np.arange(i - 4 * kw, i - kw + 1) % m]
+        right = fitted[np.arange(i + kw, i + 4 * kw + 1) % m]
+        c0, d0 = _line_fit(left)
+        c1, d1 = _line_fit(right)
+        x = _intersect(c0, d0, c1, d1)
+        if x is not None and np.hypot(*(x - fitted[i])) < 3.0 * kw * STEP_PX:
+            fitted[i] = x
+    # control polygon: Douglas-Peucker on the chains between corners
+    if not corners:
+        far = int(np.argmax(np.hypot(*(fitted - fitted[0]).T)))
+        cuts = [0, far] if far > 0 else [0]
+    else:
+        cuts = sorted(corners)
+    chains = []
+    for j, i0 in enumerate(cuts):
+        i1 = cuts[(j + 1) % len(cuts)]
+        if i1 <= i0:
+            i1 += m
+        chains.append(fitted[np.arange(i0, i1 + 1) % m])
+    simp = approximate_polygons(chains, tol)
+    out = np.concatenate([ch[:-1] for ch in simp])
+    if len(out) < 3:
+        return None
+    return _balance_chords(out, fitted, set(map(tuple, fitted[corners])) if corners else set())
+
+
+def _balance_chords(poly: np.ndarray, curve: np.ndarray, fixed: set) -> np.ndarray:
+    """Move the control vertices along their bisectors so each edge passes through its arc.
+
+    Douglas-Peucker keeps vertices *on* the curve, so every edge is a chord
+    on the inner side of a convex arc (and outer of a concave one): a bias of
+    about a third of the tolerance.  Each edge's mean signed offset from the
+    dense samples it replaced is split onto its two vertices (averaged over
+    the two edges of a vertex); corners stay where they are.
+    """
+    k = len(poly)
+    # each dense sample belongs to the edge of the vertex before it
+    from scipy.spatial import cKDTree
+
+    _, at = cKDTree(curve).query(poly)
+    order = np.argsort(at, kind="stable")
+    poly, at = poly[order], at[order]
+    m = len(curve)
+    seg = np.searchsorted(at, np.arange(m), side="right") - 1  # -1 -> last edge (wraps)
+    seg %= k
+    a, b = poly[seg], poly[(seg + 1) % k]
+    e = b - a
+    ln = np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / ln[:, None]  # outward (CCW rings)
+    dev = ((curve - a) * nrm).sum(axis=1)
+    cnt = np.bincount(seg, minlength=k)
+    mean = np.bincount(seg, weights=dev, minlength=k) / np.maximum(cnt, 1)
+    e_all = np.roll(poly, -1, axis=0) - poly
+    ln_all = np.maximum(np.hypot(e_all[:, 0], e_all[:, 1]), 1e-12)
+    n_all = np.stack([e_all[:, 1], -e_all[:, 0]], axis=1) / ln_all[:, None]
+    # vertex i touches edges i-1 and i; its shift is the mean of their offsets along each normal
+    shift = 0.5 * (mean[:, None] * n_all + np.roll(mean[:, None] * n_all, 1, axis=0))
+    if fixed:
+        pin = np.array([tuple(p) in fixed for p in poly])
+        shift[pin] = 0.0
+    return poly + shift
+
+
+def fit_rings(
+    rings: list[np.ndarray],
+    uv: np.ndarray | None,
+    *,
+    pixel: float,
+    w: np.ndarray | None = None,
+    tol_px: float = 0.5,
+    corner_deg: float = 50.0,
+    reach_px: float | None = None,
+    min_area_px: float = 1.0,
+) -> list[np.ndarray]:
+    """Dense traced rings (plane coordinates) -> control polygons fitted to the points ``uv``.
+
+    Parameters
+    ----------
+    rings : list of (m, 2) float
+        Oriented rings from `mask_to_rings` with ``simplify_px=0``.
+    uv : (p, 2) float or None
+        The image's points in the same plane coordinates (None or empty: the
+        rings are only smoothed and simplified).
+    pixel : float
+        Pixel size ``2 / R`` (the fit works in pixel units).
+    w : (p,) float, optional
+        For a slab: each point's coordinate along the stacking axis minus the
+        slice position (plane units); the fit then reads the boundary at w = 0.
+    tol_px : float
+        Douglas-Peucker tolerance of the control polygon, pixels.
+    corner_deg : float
+        Turning angle (over +-`CORNER_WINDOW_PX`) above which a vertex is a corner.
+    reach_px : float, optional
+        Points farther than this from the ring do not pull it (default: 2.5
+        point spacings, at least 2 px, at most 8 px).
+
+    Returns
+    -------
+    list of (k, 2) float64, same orientation as the input.
+    """
+    from scipy.spatial import cKDTree
+
+    from .contours import signed_area
+
+    tree, pts, wp = None, None, None
+    spacing = 1.0
+    if uv is not None and len(uv) >= 3:
+        pts = np.asarray(uv, dtype=np.float64) / pixel
+        tree = cKDTree(pts)
+        d, _ = tree.query(pts, k=2)
+        spacing = float(np.median(d[:, 1]))
+        wp = None if w is None else np.asarray(w, dtype=np.float64) / pixel
+    # the control polygon's tolerance: at least tol_px, and at least a fraction
+    # of the point spacing (the fitted curve is not known better than that)
+    tol = max(tol_px, TOL_SPACINGS * spacing)
+    reach = reach_px if reach_px is not None else float(np.clip(2.5 * spacing, 2.0, 8.0))
+    sigma_t = float(np.clip(spacing, 1.0, 4.0))
+    out = []
+    for r in rings:
+        r = np.asarray(r, dtype=np.float64) / pixel
+        fr = fit_ring(
+            r,
+            tree,
+            pts,
+            wp,
+            reach=reach,
+            sigma_t=sigma_t,
+            smooth=max(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * spacing),
+            corner_deg=corner_deg,
+            tol=tol,
+        )
+        if fr is None:
+            continue
+        a = signed_area(fr)
+        if abs(a) < min_area_px or np.sign(a) != np.sign(signed_area(r)):
+            continue
+        out.append(np.ascontiguousarray(fr * pixel))
+    return out
+
+
+def _densify(rings, pixel: float, step_px: float = 1.0) -> np.ndarray:
+    """(m, 2) samples every ``step_px`` along the edges of the rings (pixel units)."""
+    out = []
+    for r in rings:
+        a = np.asarray(r, dtype=np.float64) / pixel
+        b = np.roll(a, -1, axis=0)
+        n = np.maximum(1, np.ceil(np.hypot(*(b - a).T) / step_px)).astype(int)
+        rep = np.repeat(np.arange(len(a)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+        out.append(a[rep] + t[:, None] * (b - a)[rep])
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def contour_displacement_px(stacks, pixel: float) -> float:
+    """Median distance (pixels) a contour moves from one slice to the next, over all stacks.
+
+    For each pair of neighbouring non-empty slices: the mean of the
+    nearest-neighbour distances between their densified rings, both ways.
+    0 when no stack has two neighbouring non-empty slices.
+    """
+    from scipy.spatial import cKDTree
+
+    ds = []
+    for st in stacks:
+        dense = [_densify(s.rings, pixel) for s in st.sheets]
+        for a, b in itertools.pairwise(dense):
+            if len(a) == 0 or len(b) == 0:
+                continue
+            dab, _ = cKDTree(b).query(a)
+            dba, _ = cKDTree(a).query(b)
+            ds.append(0.5 * (dab.mean() + dba.mean()))
+    return float(np.median(ds)) if ds else 0.0
+
+
+def auto_delta_px(stacks, pixel: float) -> tuple[float, dict]:
+    """The data-derived sheet smoothing ``delta`` in pixels, and what decided it.
+
+    The PSPS blend of two neighbouring sheets crosses 0.5 between their two
+    contours (a loft) only where both sheets still ramp there, i.e. where
+    ``delta`` is at least the distance the contour moves from one slice to
+    the next; with a step-like sheet (delta much smaller) the 0.5 level jumps
+    at the knot midpoint and each slab is a prism (terraces).  So ``delta``
+    is the median contour displacement between neighbouring slices, at least
+    1 px (the raster's own resolution) and at most the slice spacing (a
+    larger delta rounds corners and thins parts more than it smooths: a band
+    of width w keeps a 0.5 level only while w >= 0.59 delta for n = 2, and
+    the thinnest part observation keeps is 3 px at ``sheet_px = 1``).
+    """
+    disp = contour_displacement_px(stacks, pixel)
+    spacing = min(st.spacing for st in stacks) / pixel
+    delta = float(np.clip(disp, 1.0, max(1.0, spacing)))
+    return delta, {
+        "delta_px": delta,
+        "contour_displacement_px": disp,
+        "slice_spacing_px": spacing,
+    }

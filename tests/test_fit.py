@@ -1,0 +1,164 @@
+"""Rings fitted to the points (observe.fit), compact control polygons, model format 2."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+
+from neusoga_warp import NeusogaError, load_model, save_model
+from neusoga_warp.backends import get_backend
+from neusoga_warp.model import FORMAT_VERSION, MIGRATIONS, Params, ring_unit
+from neusoga_warp.observe import mask_to_rings, rasterize, solidify
+from neusoga_warp.observe.fit import fit_rings
+
+R = 256
+P = 2.0 / R
+
+
+def _fit(uv, w=None, tol_px=0.5):
+    sol = solidify(rasterize(uv, R), radius_cap=6, open_radius_cap=24, chord_factor=2.0)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    return fit_rings(dense, uv, pixel=P, w=w, tol_px=tol_px)
+
+
+def _on_polygon(ring, per_edge=25):
+    """Dense samples of the closed polygon's edges."""
+    t = np.linspace(0, 1, per_edge, endpoint=False)[:, None]
+    a, b = ring, np.roll(ring, -1, axis=0)
+    return (a[:, None, :] + t[None] * (b - a)[:, None, :]).reshape(-1, 2)
+
+
+def test_circle_fit_is_subpixel():
+    rng = np.random.default_rng(3)
+    th = rng.uniform(0, 2 * np.pi, 3000)
+    r0 = 0.4  # 51 px
+    uv = r0 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    fine = _fit(uv, tol_px=0.05)  # (nearly) the fitted curve itself
+    assert len(fine) == 1
+    err = (np.hypot(*_on_polygon(fine[0]).T) - r0) / P
+    # the raster contour is ~0.6 px outside with 1 px steps; the fit: < 0.2 px everywhere
+    assert np.abs(err).max() < 0.2
+    assert abs(err.mean()) < 0.05  # no bias
+    # the control polygon at 0.5 px tolerance: its chords balanced about the curve
+    rings = _fit(uv, tol_px=0.5)
+    err = (np.hypot(*_on_polygon(rings[0]).T) - r0) / P
+    assert np.abs(err).max() < 0.35
+    assert abs(err.mean()) < 0.05
+    # compact: far fewer vertices than the ~330 px perimeter's raster contour
+    assert len(rings[0]) < 40
+
+
+def test_square_corners_stay_sharp():
+    rng = np.random.default_rng(4)
+    s, a = 0.3, np.radians(10.0)
+    C = np.array([[-s, -s], [s, -s], [s, s], [-s, s]])
+    t = rng.uniform(0, 4, 3000)
+    side = np.floor(t).astype(int)
+    pts = C[side] + (t - side)[:, None] * (C[(side + 1) % 4] - C[side])
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    pts, C = pts @ rot.T, C @ rot.T
+    rings = _fit(pts)
+    assert len(rings) == 1
+    ring = rings[0]
+    # each true corner has a control vertex within 0.5 px (rounded by no smoothing)
+    d = np.hypot(*(ring[None, :, :] - C[:, None, :]).transpose(2, 0, 1)).min(axis=1) / P
+    assert d.max() < 0.5, d
+    # the edges between them are straight: few extra vertices
+    assert len(ring) <= 12
+
+
+def test_slab_fit_reads_the_section_at_the_slice():
+    # a sphere's points in a slab: the band spans the sections at z0 -+ half-width;
+    # the regression on w recovers the section at z0 (the raster takes the outer one)
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(300000, 3))
+    v = 0.6 * v / np.linalg.norm(v, axis=1, keepdims=True)
+    z0, hw = 0.3, 0.75 * 4 * P
+    sl = v[np.abs(v[:, 2] - z0) <= hw][:1500]
+    rt = np.sqrt(0.6**2 - z0**2)
+    with_w = _fit(sl[:, :2], w=sl[:, 2] - z0)
+    without = _fit(sl[:, :2])
+    e_w = (np.hypot(*_on_polygon(with_w[0]).T) - rt) / P
+    e_0 = (np.hypot(*_on_polygon(without[0]).T) - rt) / P
+    assert abs(e_w.mean()) < 0.15  # unbiased to a fraction of a pixel
+    assert abs(e_w.mean()) < abs(e_0.mean())  # and better than ignoring w
+
+
+def test_far_inside_points_do_not_pull():
+    # a filled disk's interior points (as a view sees them) must not shrink the ring
+    rng = np.random.default_rng(6)
+    th = rng.uniform(0, 2 * np.pi, 3000)
+    ring_pts = 0.4 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    inner = rng.uniform(-0.25, 0.25, (3000, 2))
+    rings = _fit(np.concatenate([ring_pts, inner]))
+    err = (np.hypot(*_on_polygon(rings[0]).T) - 0.4) / P
+    assert np.abs(err).max() < 0.3
+
+
+def test_sphere_model_is_compact_and_smaller_than_its_cloud(tmp_path):
+    from synthetic import sphere
+
+    from neusoga_warp.pipeline import build_model
+
+    pts, _ = sphere(10000, np.random.default_rng(7))
+    model = build_model(pts, Params(consensus="vote"), workers=1)
+    cp = sum(s.n_vertices for *_, s in model.all_sheets())
+    # 3 views + 3 x 52 slices of circles: a few thousand control points
+    # (the raster contours held ~24,000)
+    assert cp < 6000, cp
+    path = save_model(model, tmp_path / "s.json")
+    assert path.stat().st_size < 12 * len(pts)  # smaller than the float32 cloud
+    # observation already quantized: load + evaluate reproduces the field exactly
+    again = load_model(path)
+    probe = np.random.default_rng(8).uniform(-1, 1, (3000, 3))
+    be = get_backend("numpy")
+    np.testing.assert_array_equal(
+        be.evaluate_points(again, probe), be.evaluate_points(model, probe)
+    )
+    unit = ring_unit(model.params.raster)
+    for *_, s in model.all_sheets():
+        for r in s.rings:
+            k = (r + 1.0) / unit
+            np.testing.assert_array_equal(k, np.round(k))  # every vertex on the grid
+
+
+def test_v1_file_migrates(tmp_path):
+    path = FIXTURES / "model_v1_synthetic.json"
+    d1 = json.loads(path.read_text())
+    assert d1["version"] == 1 and "fit" not in d1["params"]
+    m = load_model(path)
+    assert m.params.fit == "raster"  # format 1 was always traced from the raster
+    # the rings are the file's lists, unchanged
+    np.testing.assert_array_equal(m.views[0].rings[0], np.asarray(d1["views"][0]["rings"][0]))
+    again = load_model(save_model(m, tmp_path / "v2.json"))
+    d2 = json.loads((tmp_path / "v2.json").read_text())
+    assert d2["version"] == FORMAT_VERSION == 2
+    assert again.params == m.params and again.to_dict() == m.to_dict()
+    probe = np.random.default_rng(9).uniform(-1, 1, (2000, 3))
+    be = get_backend("numpy")
+    np.testing.assert_array_equal(be.evaluate_points(again, probe), be.evaluate_points(m, probe))
+
+
+def test_migrations_cover_every_old_version():
+    assert sorted(MIGRATIONS) == list(range(1, FORMAT_VERSION))
+
+
+def test_future_version_is_one_line_error(tmp_path):
+    d = load_model(FIXTURES / "model_v1_synthetic.json").to_dict()
+    d["version"] = FORMAT_VERSION + 1
+    p = tmp_path / "f.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(NeusogaError, match="upgrade the package") as exc:
+        load_model(p)
+    assert "\n" not in str(exc.value)
+
+
+def test_off_grid_rings_stay_float_lists(tmp_path):
+    # an edited ring that is not on the integer grid is written as floats, losslessly
+    m = load_model(FIXTURES / "model_v1_synthetic.json")
+    d = m.to_dict()
+    assert all(isinstance(r, list) for r in d["views"][0]["rings"])
+    back = load_model(save_model(m, tmp_path / "m.json"))
+    for r1, r2 in zip(m.views[0].rings, back.views[0].rings, strict=True):
+        np.testing.assert_array_equal(r1, r2)
