@@ -352,8 +352,10 @@ def _observe_cloud(points, params, progress, timings, workers):
             pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
-            view_pts = q[:, [u, v]].astype(np.float32) if fit else None
-            tasks.append((*_crop_task(mask, params), False, view_pts))
+            # a view is a silhouette (Phase I, an upper bound): its ring is smoothed
+            # and simplified but not pulled to the points, most of which lie
+            # inside it (trace_rings with no points)
+            tasks.append(_crop_task(mask, params))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
