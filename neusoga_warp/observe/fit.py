@@ -293,7 +293,7 @@ def fit_rings(
     """
     from scipy.spatial import cKDTree
 
-    from .contours import signed_area
+    from ..rings import signed_area
 
     tree, pts, wp = None, None, None
     spacing = 1.0
