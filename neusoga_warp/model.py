@@ -30,6 +30,7 @@ VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
 AXIS_NAMES = ("x", "y", "z")
 FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
 FITS = ("points", "raster")  # Params.fit: rings fitted to the points, or the raster contour
+FALLBACK_DELTA_PX = 1.0  # delta of a model assembled without observation (delta_px "auto")
 RING_SUBPIXEL = 64  # ring coordinates are stored in units of 1/64 pixel (`ring_unit`)
 
 
@@ -338,10 +339,12 @@ class Model:
         for a, st in enumerate(self.stacks):
             if st.axis != a:
                 raise NeusogaError(f"stack {a} is along axis {st.axis}; expected {a}")
-        if not _finite_pos(self.params.delta_px):
-            raise NeusogaError(
-                f"model delta_px must be resolved to a number > 0, got {self.params.delta_px}"
-            )
+        if self.params.delta_px == 0:
+            # "auto" is resolved by observation (observe.fit.auto_delta_px); a model
+            # assembled by hand (tools, tests) gets SPEC 6.6's fixed 1 px
+            from dataclasses import replace
+
+            self.params = replace(self.params, delta_px=FALLBACK_DELTA_PX)
         if not (np.all(np.isfinite(self.center)) and _finite_pos(self.scale)):
             raise NeusogaError("model transform must be finite with scale > 0")
 
