@@ -124,7 +124,7 @@ def test_sphere_model_is_compact_and_smaller_than_its_cloud(tmp_path):
 
 
 def test_v1_file_migrates(tmp_path):
-    path = FIXTURES / "model_v1_synthetic.json"
+    path = FIXTURES / "format1_synthetic.json"
     d1 = json.loads(path.read_text())
     assert d1["version"] == 1 and "fit" not in d1["params"]
     m = load_model(path)
@@ -145,7 +145,7 @@ def test_migrations_cover_every_old_version():
 
 
 def test_future_version_is_one_line_error(tmp_path):
-    d = load_model(FIXTURES / "model_v1_synthetic.json").to_dict()
+    d = load_model(FIXTURES / "format1_synthetic.json").to_dict()
     d["version"] = FORMAT_VERSION + 1
     p = tmp_path / "f.json"
     p.write_text(json.dumps(d))
@@ -156,7 +156,7 @@ def test_future_version_is_one_line_error(tmp_path):
 
 def test_off_grid_rings_stay_float_lists(tmp_path):
     # an edited ring that is not on the integer grid is written as floats, losslessly
-    m = load_model(FIXTURES / "model_v1_synthetic.json")
+    m = load_model(FIXTURES / "format1_synthetic.json")
     d = m.to_dict()
     assert all(isinstance(r, list) for r in d["views"][0]["rings"])
     back = load_model(save_model(m, tmp_path / "m.json"))

@@ -27,6 +27,7 @@ from ..progress import NullProgress, Progress
 from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
+from .fit import FIT_SLAB_SPACINGS
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layout
@@ -315,13 +316,20 @@ def observe_cloud(
             pix = plane_pix[a][lay.order]
             plane_pix[a] = None
             # the slab's own points travel with its task: (u, v, w - alpha), float32
-            qs = q[lay.order][:, [*PLANE_AXES[a], a]] if fit else None
-            for (i0, i1), alpha in zip(lay.bounds, lay.positions, strict=True):
+            # (wider than the slab, FIT_SLAB_SPACINGS: the fit's line in w reads the
+            # section at alpha from the neighbouring slabs' points too, so the
+            # rings of neighbouring slices share points and do not jitter)
+            if fit:
+                qs = q[lay.order][:, [*PLANE_AXES[a], a]]
+                hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
+                f0 = np.searchsorted(qs[:, 2], lay.positions - hw, side="left")
+                f1 = np.searchsorted(qs[:, 2], lay.positions + hw, side="right")
+            for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
                 counts[a].append(int(i1 - i0))
                 sp = None
                 if fit and i1 > i0:
-                    sp = qs[i0:i1].astype(np.float32)
-                    sp[:, 2] = qs[i0:i1, 2] - alpha
+                    sp = qs[f0[k] : f1[k]].astype(np.float32)
+                    sp[:, 2] = qs[f0[k] : f1[k], 2] - alpha
                 slab_pts[a].append(sp)
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))

@@ -51,6 +51,10 @@ SMOOTH_PX = 2.0  # Gaussian smoothing of the traced ring, pixels (sigma along th
 OFFSET_SMOOTH_PX = 2.0  # smoothing of the fitted offsets along the ring, pixels (at least)
 OFFSET_SMOOTH_SPACINGS = 2.0  # ... and at least this many point spacings
 CORNER_WINDOW_PX = 2.5  # half-window of the turning angle, pixels
+#: a slice's rings are fitted to the points within this many slice spacings of
+#: it (the slab itself holds those within gamma = 0.75 spacings)
+FIT_SLAB_SPACINGS = 1.5
+DELTA_PERCENTILE = 90.0  # auto delta covers the contour displacement of 90% of slice pairs
 TOL_SPACINGS = 0.5  # the control polygon's tolerance, in point spacings (at least)
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
 
@@ -344,12 +348,13 @@ def _densify(rings, pixel: float, step_px: float = 1.0) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 2))
 
 
-def contour_displacement_px(stacks, pixel: float) -> float:
-    """Median distance (pixels) a contour moves from one slice to the next, over all stacks.
+def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> float:
+    """How far (pixels) contours move from one slice to the next: a percentile over all stacks.
 
     For each pair of neighbouring non-empty slices: the mean of the
-    nearest-neighbour distances between their densified rings, both ways.
-    0 when no stack has two neighbouring non-empty slices.
+    nearest-neighbour distances between their densified rings, both ways;
+    the ``percentile`` of those over all pairs.  0 when no stack has two
+    neighbouring non-empty slices.
     """
     from scipy.spatial import cKDTree
 
@@ -362,7 +367,7 @@ def contour_displacement_px(stacks, pixel: float) -> float:
             dab, _ = cKDTree(b).query(a)
             dba, _ = cKDTree(a).query(b)
             ds.append(0.5 * (dab.mean() + dba.mean()))
-    return float(np.median(ds)) if ds else 0.0
+    return float(np.percentile(ds, percentile)) if ds else 0.0
 
 
 def auto_delta_px(stacks, pixel: float) -> tuple[float, dict]:
@@ -373,13 +378,14 @@ def auto_delta_px(stacks, pixel: float) -> tuple[float, dict]:
     ``delta`` is at least the distance the contour moves from one slice to
     the next; with a step-like sheet (delta much smaller) the 0.5 level jumps
     at the knot midpoint and each slab is a prism (terraces).  So ``delta``
-    is the median contour displacement between neighbouring slices, at least
+    covers the contour displacement of most pairs of neighbouring slices
+    (its ``DELTA_PERCENTILE``-th percentile), at least
     1 px (the raster's own resolution) and at most the slice spacing (a
     larger delta rounds corners and thins parts more than it smooths: a band
     of width w keeps a 0.5 level only while w >= 0.59 delta for n = 2, and
     the thinnest part observation keeps is 3 px at ``sheet_px = 1``).
     """
-    disp = contour_displacement_px(stacks, pixel)
+    disp = contour_displacement_px(stacks, pixel, DELTA_PERCENTILE)
     spacing = min(st.spacing for st in stacks) / pixel
     delta = float(np.clip(disp, 1.0, max(1.0, spacing)))
     return delta, {
