@@ -72,6 +72,9 @@ class ImageResult:
 
     ``solid``: with ``keep_mask``, ``(np.packbits(mask), mask.shape, offset)``
     of the solid area (None for an empty image); else None.
+    ``thin``: for a slice observed with ``delta_px = 0`` (auto), the solid's
+    area and the part of it thinner than the auto delta could keep
+    (`fit.thin_area`), pixels; else None.
     """
 
     sheet: Sheet
@@ -79,6 +82,7 @@ class ImageResult:
     solidify_s: float
     trace_s: float
     solid: tuple | None = None
+    thin: tuple[int, int] | None = None
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -188,7 +192,12 @@ def observe_image(task: ImageTask) -> ImageResult:
     t2 = time.perf_counter()
     # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
     solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if task.keep_mask else None
-    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid)
+    thin = None
+    if params.delta_px == 0 and task.points is not None:
+        from .fit import thin_area
+
+        thin = thin_area(sol.mask)
+    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid, thin)
 
 
 def default_workers() -> int:
@@ -390,7 +399,8 @@ def observe_cloud(
         from .fit import auto_delta_px
 
         with stage(timings, "delta auto"):
-            d, why = auto_delta_px(stacks, params.pixel)
+            thin = np.sum([r.thin for r in results[3:] if r.thin is not None], axis=0)
+            d, why = auto_delta_px(stacks, params.pixel, thin_share=_share(thin))
         params = replace(params, delta_px=round(d, 3))
         meta["delta_auto"] = why
     model = Model(
@@ -403,6 +413,12 @@ def observe_cloud(
         rotation=rotation,
     )
     return model, points
+
+
+def _share(area_thin) -> float:
+    """thin / area of summed (area, thin) pairs; 0 for none."""
+    a = np.asarray(area_thin, dtype=np.float64).reshape(-1)
+    return float(a[1] / a[0]) if a.size == 2 and a[0] > 0 else 0.0
 
 
 def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[int, Sheet]:

@@ -55,7 +55,12 @@ CORNER_WINDOW_PX = 2.5  # half-window of the turning angle, pixels
 #: it (the slab itself holds those within gamma = 0.75 spacings)
 FIT_SLAB_SPACINGS = 1.5
 DELTA_PERCENTILE = 90.0  # auto delta covers the contour displacement of 90% of slice pairs
-TOL_SPACINGS = 0.5  # the control polygon's tolerance, in point spacings (at least)
+THIN_PX = 2  # parts thinner than 2 * THIN_PX + 1 px are "thin" (thin_area)
+#: thin share of the slices' solid area from which the cap on delta starts to
+#: fall, and where it reaches THIN_DELTA_PX (a 3 px band still reaches 1 there)
+THIN_SHARE = (0.02, 0.06)
+THIN_DELTA_PX = 1.5
+TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at least)
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
 
 
@@ -370,7 +375,25 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     return float(np.percentile(ds, percentile)) if ds else 0.0
 
 
-def auto_delta_px(stacks, pixel: float) -> tuple[float, dict]:
+def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
+    """(solid area, area of its parts thinner than about ``2 width_px + 1`` px), pixels.
+
+    The thin part is what an opening by the disk of radius ``width_px``
+    removes (panels seen edge-on, thin walls; a corner loses well under a
+    pixel).
+    """
+    from scipy import ndimage
+
+    m = np.pad(np.asarray(solid, bool), width_px + 1)
+    area = int(m.sum())
+    if area == 0:
+        return 0, 0
+    core = ndimage.distance_transform_edt(m) > width_px
+    opened = ndimage.distance_transform_edt(~core) <= width_px if core.any() else core
+    return area, int((m & ~opened).sum())
+
+
+def auto_delta_px(stacks, pixel: float, thin_share: float = 0.0) -> tuple[float, dict]:
     """The data-derived sheet smoothing ``delta`` in pixels, and what decided it.
 
     The PSPS blend of two neighbouring sheets crosses 0.5 between their two
@@ -384,12 +407,25 @@ def auto_delta_px(stacks, pixel: float) -> tuple[float, dict]:
     larger delta rounds corners and thins parts more than it smooths: a band
     of width w keeps a 0.5 level only while w >= 0.59 delta for n = 2, and
     the thinnest part observation keeps is 3 px at ``sheet_px = 1``).
+
+    Thin parts: a band of width ``w`` px peaks at ``2 H(w / (2 delta)) - 1``,
+    which the consensus's soft minima lower further, so panels and thin
+    walls (a few px wide in the slices) fade out of the surface once delta
+    is several px.  ``thin_share`` is the share of the slices' solid area
+    thinner than ``2 THIN_PX + 1`` px (`thin_area`): solid shapes measure
+    under 1% (their slices' tips and corners), shapes made of panels 8-40%.
+    Delta is capped by a ramp from the slice spacing (share ``THIN_SHARE[0]``
+    or less) down to ``THIN_DELTA_PX`` (``THIN_SHARE[1]`` or more), where a
+    3 px band still reaches 1.
     """
     disp = contour_displacement_px(stacks, pixel, DELTA_PERCENTILE)
     spacing = min(st.spacing for st in stacks) / pixel
     delta = float(np.clip(disp, 1.0, max(1.0, spacing)))
+    cap = float(np.interp(thin_share, THIN_SHARE, [max(spacing, 1.0), THIN_DELTA_PX]))
+    delta = max(1.0, min(delta, cap))
     return delta, {
         "delta_px": delta,
         "contour_displacement_px": disp,
         "slice_spacing_px": spacing,
+        "thin_share": thin_share,
     }
