@@ -55,8 +55,9 @@ class ImageTask:
     ``crop``: the occupied part of the R x R raster mask (`crop_box`), None
     for an empty image; ``offset``: its first pixel (iu, iv) in the raster;
     ``keep_mask``: also send the solid area back (slices, for `mend_stack`);
-    ``points``: a slab's points that its rings are fitted to (`trace_rings`),
-    (m, 3) float32 ``(u, v, w - alpha)``, or None (views: not fitted).
+    ``points``: the points its rings are fitted to (`trace_rings`): a slab's
+    (m, 3) float32 ``(u, v, w - alpha)``, a view's (m, 2) ``(u, v)`` (the
+    silhouette goes through the outermost points), or None.
     """
 
     crop: np.ndarray | None
@@ -123,7 +124,8 @@ def trace_rings(
 
     ``params.fit == "points"``: the dense traced contour is smoothed, fitted
     to the image's points ``pts`` ((m, 3): plane coordinates and the slab
-    coordinate relative to the slice; None: smoothing only) and reduced to a
+    coordinate relative to the slice; (m, 2): a view's plane coordinates, fitted
+    as a silhouette; None: smoothing only) and reduced to a
     control polygon (`neusoga_warp.observe.fit`), its coordinates snapped to
     the model grid (`quantize_rings`).  ``"raster"``: the pixel-lattice
     contour simplified with ``simplify_px`` (format-1 files).
@@ -146,6 +148,9 @@ def trace_rings(
         w=w,
         tol_px=params.simplify_px,
         corner_deg=params.corner_deg,
+        outer=uv is not None and w is None,
+        solid=solid,
+        solid_offset=offset,
     )
     return quantize_rings(rings, params.raster)
 
@@ -193,7 +198,7 @@ def observe_image(task: ImageTask) -> ImageResult:
     # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
     solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if task.keep_mask else None
     thin = None
-    if params.delta_px == 0 and task.points is not None:
+    if params.delta_px == 0 and task.points is not None and task.points.shape[1] == 3:
         from .fit import thin_area
 
         thin = thin_area(sol.mask)
@@ -312,7 +317,10 @@ def observe_cloud(
             pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
-            tasks.append(image_task(mask, params))
+            # a view is a silhouette (Phase I, an upper bound): its ring goes
+            # through the outermost points near it (most of its points lie inside)
+            vp = q[:, [u, v]].astype(np.float32) if params.fit == "points" else None
+            tasks.append(image_task(mask, params, points=vp))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack

@@ -61,6 +61,8 @@ THIN_PX = 2  # parts thinner than 2 * THIN_PX + 1 px are "thin" (thin_area)
 THIN_SHARE = (0.02, 0.06)
 THIN_DELTA_PX = 1.5
 TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at least)
+MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
+THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
 
 
@@ -130,8 +132,15 @@ def fit_ring(
     smooth: float,
     corner_deg: float,
     tol: float,
+    outer: bool = False,
+    depth=None,
 ) -> np.ndarray | None:
     """One dense ring (pixel units) -> its control polygon (pixel units), or None if degenerate.
+
+    ``depth``: callable (k, 2) pixel positions -> distance (px) to the
+    outside of the solid, or None; with it, the ring never moves inward by
+    more than the solid's local half-thickness minus ``MIN_HALF_PX`` (a thin
+    part keeps its width: `fit_rings`).
 
     ``tree``: k-d tree of ``pts`` (pixel units) or None (no points: smoothing only);
     ``w``: the points' slab coordinate relative to the slice (pixels), or None.
@@ -162,7 +171,10 @@ def fit_ring(
             sw = g.sum(axis=1)
             sy = (g * o).sum(axis=1)
             a = sy / np.maximum(sw, 1e-12)
-            if x is not None:
+            if outer:  # a silhouette: where the outermost of the nearby points is
+                a = np.where(g > 0.1, o, -np.inf).max(axis=1)
+                a = np.where(np.isfinite(a), a, 0.0)
+            elif x is not None:
                 sx = (g * x).sum(axis=1)
                 sxx = (g * x * x).sum(axis=1)
                 sxy = (g * x * o).sum(axis=1)
@@ -178,6 +190,13 @@ def fit_ring(
             num = _smooth_periodic(np.stack([sw * a, sw], axis=1), sig)
             wide = _smooth_periodic(np.stack([sw * a, sw], axis=1), 4.0 * sig)
             off = off + (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
+        if depth is not None:
+            # local half-thickness: the deepest point of the solid along the inward normal
+            steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
+            probe = s[:, None, :] - steps[None, :, None] * nrm[:, None, :]
+            half = depth(probe.reshape(-1, 2)).reshape(m, len(steps)).max(axis=1)
+            # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
+            off = np.maximum(off, -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
         fitted = s + off[:, None] * nrm
     # corners: local maxima of |turning| above the threshold
     kw = max(2, round(CORNER_WINDOW_PX / STEP_PX))
@@ -273,6 +292,9 @@ def fit_rings(
     corner_deg: float = 50.0,
     reach_px: float | None = None,
     min_area_px: float = 1.0,
+    outer: bool = False,
+    solid: np.ndarray | None = None,
+    solid_offset: tuple[int, int] = (0, 0),
 ) -> list[np.ndarray]:
     """Dense traced rings (plane coordinates) -> control polygons fitted to the points ``uv``.
 
@@ -295,6 +317,16 @@ def fit_rings(
     reach_px : float, optional
         Points farther than this from the ring do not pull it (default: 2.5
         point spacings, at least 2 px, at most 8 px).
+    outer : bool
+        A silhouette (a view): the boundary goes through the outermost nearby
+        points instead of their weighted line (most of a view's points lie
+        inside it).
+    solid : (h, w) bool, optional
+        The solid mask the rings were traced from (a crop of the R x R raster
+        whose first pixel is ``solid_offset``): thin parts keep their width
+        (the ring moves inward by at most the local half-thickness minus
+        ``MIN_HALF_PX``), so a panel that observation thickened to 3 px is not
+        pulled back onto its single line of points.
 
     Returns
     -------
@@ -317,6 +349,19 @@ def fit_rings(
     tol = max(tol_px, TOL_SPACINGS * spacing)
     reach = reach_px if reach_px is not None else float(np.clip(2.5 * spacing, 2.0, 8.0))
     sigma_t = float(np.clip(spacing, 1.0, 4.0))
+    depth = None
+    if solid is not None:
+        from scipy import ndimage
+
+        dist = ndimage.distance_transform_edt(np.pad(np.asarray(solid, bool), 1))
+        # crop pixel (i, j) has its centre at -1/pixel + offset + i + 0.5 (pixel
+        # units); the pad shifts indices by one
+        o0 = -1.0 / pixel + np.asarray(solid_offset, dtype=np.float64) + 0.5 - 1.0
+
+        def depth(xy):
+            ij = (xy - o0).T
+            return ndimage.map_coordinates(dist, ij, order=1, mode="constant", cval=0.0)
+
     out = []
     for r in rings:
         r = np.asarray(r, dtype=np.float64) / pixel
@@ -330,6 +375,8 @@ def fit_rings(
             smooth=max(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * spacing),
             corner_deg=corner_deg,
             tol=tol,
+            outer=outer,
+            depth=depth,
         )
         if fr is None:
             continue
