@@ -116,11 +116,31 @@ def test_sphere_model_is_compact_and_smaller_than_its_cloud(tmp_path):
     np.testing.assert_array_equal(
         be.evaluate_points(again, probe), be.evaluate_points(model, probe)
     )
+    # delta chosen from the data: within [1 px, slice spacing], and what decided it is kept
+    why = model.metadata["delta_auto"]
+    assert why["delta_px"] == pytest.approx(model.params.delta_px, abs=1e-3)
+    assert 1.0 <= model.params.delta_px <= why["slice_spacing_px"] + 5e-4  # stored to 1e-3 px
+    assert why["thin_share"] < 0.02  # a sphere has no thin parts: no cap
     unit = ring_unit(model.params.raster)
     for *_, s in model.all_sheets():
         for r in s.rings:
             k = (r + 1.0) / unit
             np.testing.assert_array_equal(k, np.round(k))  # every vertex on the grid
+
+
+def test_thin_panel_keeps_its_width():
+    # a panel seen edge-on: one line of points, thickened to 3 px by observation;
+    # the fit must not pull both sides onto the line (the panel would vanish)
+    rng = np.random.default_rng(10)
+    t = rng.uniform(-0.4, 0.4, 300)
+    uv = np.stack([t, np.full_like(t, 0.1)], axis=1)
+    sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    kept = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
+    width = np.ptp(kept[0][:, 1]) / P
+    np.testing.assert_allclose(width, 3.0, atol=0.25)  # the 3 px of sheet_px = 1
+    free = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)))  # without the solid
+    assert not free or np.ptp(free[0][:, 1]) / P < 1.0  # what the guard prevents
 
 
 def test_v1_file_migrates(tmp_path):
