@@ -44,9 +44,9 @@ HALF = np.array([0.6, 0.4, 0.3])  # box half-extents: three distinct variances
 
 IOU_MIN_PCA = {"hull": 0.96, "intersection": 0.985, "vote": 0.97}
 #: least IoU gain of pca over axes on the rotated box (measured 0.206, 0.056, 0.066 with
-#: the raster contours; 0.186, 0.011, 0.017 with rings fitted to the points, issue 14:
+#: the raster contours; about 0.19, 0.01, 0.008-0.017 with rings fitted to the points, issue 14:
 #: the axes frame itself got better)
-GAIN_MIN = {"hull": 0.15, "intersection": 0.005, "vote": 0.01}
+GAIN_MIN = {"hull": 0.15, "intersection": 0.005, "vote": 0.005}
 
 
 def _rot(axis, deg):

@@ -54,9 +54,11 @@ def test_iou_and_watertight(reconstruction, mode):
     assert mesh.is_watertight, f"{name}/{mode}: mesh not watertight"
     assert mesh.volume > 0
     # the mesh volume agrees with the voxel count of the same field (marching
-    # cubes vs voxels: within 3% for these smooth, well-resolved solids)
+    # cubes vs voxels: within 3% for these smooth, well-resolved solids; 4% since
+    # the fitted silhouettes of issue 14: the torus hull, whose views intersect
+    # in sharp edges at 64^3, measured 3.6%)
     voxel_vol = ours.sum() * np.prod(grid.spacing) * model.scale**3
-    assert mesh.volume == pytest.approx(voxel_vol, rel=0.03)
+    assert mesh.volume == pytest.approx(voxel_vol, rel=0.04)
 
 
 def test_grid_field_matches_pointwise_reference(reconstruction):
