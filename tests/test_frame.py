@@ -43,8 +43,10 @@ SHIFT = np.array([0.3, -0.2, 1.0])
 HALF = np.array([0.6, 0.4, 0.3])  # box half-extents: three distinct variances
 
 IOU_MIN_PCA = {"hull": 0.96, "intersection": 0.985, "vote": 0.97}
-#: least IoU gain of pca over axes on the rotated box (measured 0.206, 0.056, 0.066)
-GAIN_MIN = {"hull": 0.15, "intersection": 0.03, "vote": 0.04}
+#: least IoU gain of pca over axes on the rotated box (measured 0.206, 0.056, 0.066 with
+#: the raster contours; about 0.19, 0.01, 0.008-0.017 with rings fitted to the points, issue 14:
+#: the axes frame itself got better)
+GAIN_MIN = {"hull": 0.15, "intersection": 0.005, "vote": 0.005}
 
 
 def _rot(axis, deg):
@@ -168,7 +170,7 @@ def test_pca_model_maps_and_round_trips(tmp_path):
     # JSON: rotation under "transform", frame under "params"; exact round trip
     path = save_model(model, tmp_path / "m.json")
     d = json.loads(path.read_text())
-    assert d["version"] == 1
+    assert d["version"] == 2  # format 2 (integer rings, issue 14)
     assert d["transform"]["rotation"] == R.tolist()
     assert d["params"]["frame"] == "pca"
     back = load_model(path)

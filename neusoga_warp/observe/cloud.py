@@ -3,8 +3,10 @@
 `observe_cloud` drops outliers, chooses the frame, normalizes, rasterizes
 every view and slab in this process (the cloud is sorted along each axis
 once; every slab is a contiguous range of pixel indices, counted with one
-``bincount``), runs the per-image work (solidify, trace, simplify: a pure
-function of the small cropped mask, `observe_image`) in a process pool,
+``bincount``), runs the per-image work (solidify, trace, fit the rings to
+the slab's points and simplify them to control polygons: a pure function of
+the small cropped mask and the slab's points, `observe_image`) in a process
+pool,
 mends slices from their neighbours and records the metadata.  The result is
 the same, bit for bit, for any number of workers.
 """
@@ -22,8 +24,10 @@ from ..errors import NeusogaError
 from ..io import validate_points
 from ..model import AXIS_NAMES, PLANE_AXES, VIEW_NAMES, Model, Params, Sheet, Stack
 from ..progress import NullProgress, Progress
+from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
+from .fit import FIT_SLAB_SPACINGS
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layout
@@ -38,7 +42,9 @@ __all__ = [
     "mend_stack",
     "observe_cloud",
     "observe_image",
+    "quantize_rings",
     "run_images",
+    "trace_rings",
 ]
 
 
@@ -48,13 +54,17 @@ class ImageTask:
 
     ``crop``: the occupied part of the R x R raster mask (`crop_box`), None
     for an empty image; ``offset``: its first pixel (iu, iv) in the raster;
-    ``keep_mask``: also send the solid area back (slices, for `mend_stack`).
+    ``keep_mask``: also send the solid area back (slices, for `mend_stack`);
+    ``points``: the points its rings are fitted to (`trace_rings`): a slab's
+    (m, 3) float32 ``(u, v, w - alpha)``, a view's (m, 2) ``(u, v)`` (the
+    silhouette goes through the outermost points), or None.
     """
 
     crop: np.ndarray | None
     offset: tuple[int, int]
     params: Params
     keep_mask: bool = False
+    points: np.ndarray | None = None
 
 
 @dataclass
@@ -63,6 +73,9 @@ class ImageResult:
 
     ``solid``: with ``keep_mask``, ``(np.packbits(mask), mask.shape, offset)``
     of the solid area (None for an empty image); else None.
+    ``thin``: for a slice observed with ``delta_px = 0`` (auto), the solid's
+    area and the part of it thinner than the auto delta could keep
+    (`fit.thin_area`), pixels; else None.
     """
 
     sheet: Sheet
@@ -70,6 +83,7 @@ class ImageResult:
     solidify_s: float
     trace_s: float
     solid: tuple | None = None
+    thin: tuple[int, int] | None = None
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -92,13 +106,76 @@ def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | No
     )
 
 
-def image_task(mask: np.ndarray, params: Params, keep_mask: bool = False) -> ImageTask:
+def image_task(
+    mask: np.ndarray, params: Params, keep_mask: bool = False, points: np.ndarray | None = None
+) -> ImageTask:
     """The task of a full R x R raster mask: its `crop_box` crop (None when empty)."""
     box = crop_box(mask, params)
     if box is None:
         return ImageTask(None, (0, 0), params, keep_mask)
     crop = np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]])
-    return ImageTask(crop, (box[0], box[2]), params, keep_mask)
+    return ImageTask(crop, (box[0], box[2]), params, keep_mask, points)
+
+
+def trace_rings(
+    solid: np.ndarray, offset: tuple[int, int], params: Params, pts: np.ndarray | None
+) -> list[np.ndarray]:
+    """A solid (crop) -> its stored rings (SPEC 6.5).
+
+    ``params.fit == "points"``: the dense traced contour is smoothed, fitted
+    to the image's points ``pts`` ((m, 3): plane coordinates and the slab
+    coordinate relative to the slice; (m, 2): a view's plane coordinates, fitted
+    as a silhouette; None: smoothing only) and reduced to a
+    control polygon (`neusoga_warp.observe.fit`), its coordinates snapped to
+    the model grid (`quantize_rings`).  ``"raster"``: the pixel-lattice
+    contour simplified with ``simplify_px`` (format-1 files).
+    """
+    if params.fit != "points":
+        return mask_to_rings(
+            solid, simplify_px=params.simplify_px, raster=params.raster, offset=offset
+        )
+    from .fit import fit_rings
+
+    dense = mask_to_rings(solid, simplify_px=0.0, raster=params.raster, offset=offset)
+    uv = w = None
+    if pts is not None and len(pts):
+        uv = pts[:, :2].astype(np.float64)
+        w = pts[:, 2].astype(np.float64) if pts.shape[1] > 2 else None
+    rings = fit_rings(
+        dense,
+        uv,
+        pixel=params.pixel,
+        w=w,
+        tol_px=params.simplify_px,
+        corner_deg=params.corner_deg,
+        outer=uv is not None and w is None,
+        solid=solid,
+        solid_offset=offset,
+    )
+    return quantize_rings(rings, params.raster)
+
+
+def quantize_rings(rings: list[np.ndarray], raster: int) -> list[np.ndarray]:
+    """Rings snapped to the model grid ``-1 + k * unit`` (`neusoga_warp.model.ring_unit`).
+
+    Observation stores these exact values, so the file's integer form is
+    lossless (load + evaluate reproduces the field of the run that wrote
+    it); repeated vertices are merged and rings that collapse dropped.
+    """
+    from ..model import ring_unit
+
+    unit = ring_unit(raster)
+    out = []
+    for r in rings:
+        k = np.round((np.asarray(r, np.float64) + 1.0) / unit)
+        k = k[np.any(k != np.roll(k, 1, axis=0), axis=1)]
+        if len(k) < 3:
+            continue
+        q = -1.0 + k * unit
+        if abs(signed_area(q)) < 1e-15:
+            continue
+        out.append(np.ascontiguousarray(q))
+    return out
 
 
 def observe_image(task: ImageTask) -> ImageResult:
@@ -116,13 +193,16 @@ def observe_image(task: ImageTask) -> ImageResult:
         sheet_px=params.sheet_px,
     )
     t1 = time.perf_counter()
-    rings = mask_to_rings(
-        sol.mask, simplify_px=params.simplify_px, raster=params.raster, offset=task.offset
-    )
+    rings = trace_rings(sol.mask, task.offset, params, task.points)
     t2 = time.perf_counter()
     # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
     solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if task.keep_mask else None
-    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid)
+    thin = None
+    if params.delta_px == 0 and task.points is not None and task.points.shape[1] == 3:
+        from .fit import thin_area
+
+        thin = thin_area(sol.mask)
+    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid, thin)
 
 
 def default_workers() -> int:
@@ -248,23 +328,42 @@ def observe_cloud(
             pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
-            tasks.append(image_task(mask, params))
+            # a view is a silhouette (Phase I, an upper bound): its ring goes
+            # through the outermost points near it (most of its points lie inside)
+            vp = q[:, [u, v]].astype(np.float32) if params.fit == "points" else None
+            tasks.append(image_task(mask, params, points=vp))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
+    fit = params.fit == "points"
+    slab_pts = [[], [], []]  # per axis and slice: (m, 3) float32 (u, v, w - alpha) or None
     for a in range(3):
         with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
             lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
             layouts.append(lay)
             pix = plane_pix[a][lay.order]
             plane_pix[a] = None
-            for i0, i1 in lay.bounds:
+            # the slab's own points travel with its task: (u, v, w - alpha), float32
+            # (wider than the slab, FIT_SLAB_SPACINGS: the fit's line in w reads the
+            # section at alpha from the neighbouring slabs' points too, so the
+            # rings of neighbouring slices share points and do not jitter)
+            if fit:
+                qs = q[lay.order][:, [*PLANE_AXES[a], a]]
+                hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
+                f0 = np.searchsorted(qs[:, 2], lay.positions - hw, side="left")
+                f1 = np.searchsorted(qs[:, 2], lay.positions + hw, side="right")
+            for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
                 counts[a].append(int(i1 - i0))
+                sp = None
+                if fit and i1 > i0:
+                    sp = qs[f0[k] : f1[k]].astype(np.float32)
+                    sp[:, 2] = qs[f0[k] : f1[k], 2] - alpha
+                slab_pts[a].append(sp)
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))
                 else:
                     mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append(image_task(mask, params, keep))
+                    tasks.append(image_task(mask, params, keep, sp))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
     progress.total = len(tasks)
@@ -289,7 +388,7 @@ def observe_cloud(
         sheets = [r.sheet for r in part]
         if keep:
             with stage(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
-                mended = mend_stack([r.solid for r in part], params)
+                mended = mend_stack([r.solid for r in part], params, slab_pts[lay.axis])
             for i, sh in mended.items():
                 sheets[i] = sh
             n_mended.append(len(mended))
@@ -313,6 +412,16 @@ def observe_cloud(
     }
     if keep:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
+    if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)
+        from dataclasses import replace
+
+        from .fit import auto_delta_px
+
+        with stage(timings, "delta auto"):
+            thin = np.sum([r.thin for r in results[3:] if r.thin is not None], axis=0)
+            d, why = auto_delta_px(stacks, params.pixel, thin_share=_share(thin))
+        params = replace(params, delta_px=round(d, 3))
+        meta["delta_auto"] = why
     model = Model(
         center=c,
         scale=s,
@@ -325,12 +434,19 @@ def observe_cloud(
     return model, points
 
 
-def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
+def _share(area_thin) -> float:
+    """thin / area of summed (area, thin) pairs; 0 for none."""
+    a = np.asarray(area_thin, dtype=np.float64).reshape(-1)
+    return float(a[1] / a[0]) if a.size == 2 and a[0] > 0 else 0.0
+
+
+def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[int, Sheet]:
     """New sheets for the slices `mend_between` changes: {slice index: Sheet}.
 
     ``solids``: per slice ``(np.packbits(crop), crop.shape, (i0, j0))`` of its
     solid area, or None for an empty slice.  Each slice is compared with its
     two neighbours as observed (a mended slice does not mend the next).
+    ``pts``: per slice the points its rings are fitted to (`trace_rings`), or None.
     """
     R = params.raster
 
@@ -351,11 +467,11 @@ def mend_stack(solids: list, params: Params) -> dict[int, Sheet]:
             new = mend_between(prev, here, nxt, params.mend_px)
             if new is not None:
                 box = crop_box(new, params)
-                rings = mask_to_rings(
+                rings = trace_rings(
                     new[box[0] : box[1], box[2] : box[3]],
-                    simplify_px=params.simplify_px,
-                    raster=R,
-                    offset=(box[0], box[2]),
+                    (box[0], box[2]),
+                    params,
+                    pts[i] if pts else None,
                 )
                 out[i] = Sheet(rings)
         prev, cur = cur, nxt
