@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -119,7 +120,25 @@ MODEL = Path(__file__).parent / "fixtures" / "model_torus.json"
 
 
 def _doc():
-    return json.loads(MODEL.read_text())
+    """The fixture model's document with every ring as a list of [u, v] floats.
+
+    Format 2 may store a ring as base64 integers; rings as float lists are the
+    same format's other form (edited rings), which the mutations below edit.
+    """
+    from neusoga_warp.model import RingEncoding
+
+    d = json.loads(MODEL.read_text())
+    enc = RingEncoding.from_dict(d.get("rings_encoding"))
+
+    def floats(rings):
+        return [r if isinstance(r, list) else enc.decode(r).tolist() for r in rings]
+
+    for v in d["views"]:
+        v["rings"] = floats(v["rings"])
+    for st in d["stacks"]:
+        for sh in st["sheets"]:
+            sh["rings"] = floats(sh["rings"])
+    return d
 
 
 def _single_nan_position(d):
@@ -201,7 +220,7 @@ RAW_BAD = {
     "latin1": (lambda: b'{"format": "neusoga-model", "name": "caf\xe9"}', "not UTF-8"),
     "deep": (lambda: b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
     "digits": (
-        lambda: MODEL.read_bytes().replace(b'"version":1', b'"version":' + b"7" * 5000, 1),
+        lambda: re.sub(rb'"version":\d+', b'"version":' + b"7" * 5000, MODEL.read_bytes(), count=1),
         "4300 digits",
     ),
 }
