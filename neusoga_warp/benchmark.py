@@ -373,6 +373,7 @@ def run_e2e(
     log=print,
 ) -> dict:
     """Points -> exported watertight mesh, stage by stage; the median over ``repeat`` runs."""
+    from .lifecycle import immediate
     from .mesh import export_mesh, mesh_stats
     from .pipeline import reconstruct
 
@@ -393,7 +394,8 @@ def run_e2e(
                     mesh_method=mesh_method,
                 )
                 t1 = time.perf_counter()
-                export_mesh(res.mesh, Path(tmp) / "mesh.ply")
+                with immediate():  # a scratch file, not one of the command's outputs
+                    export_mesh(res.mesh, Path(tmp) / "mesh.ply")
                 res.timings.add("export", time.perf_counter() - t1)
             return res, mem
 

@@ -177,6 +177,24 @@ def transaction():
         raise
 
 
+@contextlib.contextmanager
+def immediate():
+    """Writes inside rename at once, even within a transaction.
+
+    For scratch files a command writes and removes itself (the benchmark's
+    timed export into a temporary folder): deferring their rename to the end
+    of the command would rename into a folder that no longer exists.
+    """
+    global _pending
+    with _lock:
+        saved, _pending = _pending, None
+    try:
+        yield
+    finally:
+        with _lock:
+            _pending = saved
+
+
 def _check_dest(dest: Path) -> None:
     from .errors import NeusogaError
 

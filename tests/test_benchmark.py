@@ -145,3 +145,44 @@ def test_bench_backends_script_uses_the_suite(tmp_path, capsys):
     mm = res["memmap"]
     assert mm["backend"] == "warp-cpu-1" and mm["grid"] == 16 and mm["seconds"] > 0
     assert mm["file_gib"] * 2**30 >= 16**3 * 4  # the .npy holds the float32 volume
+
+
+def test_cli_bench_end_to_end_exits_cleanly(tmp_path):
+    """`neusoga bench` as a user runs it: the command line wraps every command in one
+    output transaction, and the end-to-end run's scratch export (into a temporary
+    folder it removes) must not be deferred to the end of it (it was: exit 2 with
+    'No such file or directory' after the JSON was written)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "e2e.json"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "neusoga_warp",
+            "bench",
+            "--mesh",
+            "torus:builtin",
+            "--points",
+            "2000",
+            "--grids",
+            "32",
+            "--skip-backends",
+            "--repeat",
+            "1",
+            "--warmup",
+            "0",
+            "--no-open3d",
+            "--workers",
+            "1",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=REPO,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(out.read_text())["e2e"], "no end-to-end rows"
