@@ -102,3 +102,20 @@ def shared_data() -> Path:
     if not d.is_dir():
         pytest.skip(f"shared data folder not found at {d}")
     return d
+
+
+def mesh_methods(*, reference: bool = True) -> list:
+    """Marching-cubes methods present here, as pytest params: scikit-image (the
+    reference, unless ``reference=False``), VTK flying edges, Warp's (CPU)."""
+    from neusoga_warp.mesh import vtk_available
+
+    out = [pytest.param("skimage", id="skimage")] if reference else []
+    if vtk_available():
+        out.append(pytest.param("vtk", id="vtk"))
+    try:
+        import warp  # noqa: F401
+
+        out.append(pytest.param("warp", id="warp-cpu"))
+    except ImportError:
+        pass
+    return out

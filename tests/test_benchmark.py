@@ -13,33 +13,20 @@ from neusoga_warp.benchmark import best_backend, parse_bench_id
 
 REPO = Path(__file__).resolve().parents[1]
 
+# the tiny end-to-end configuration both the in-process and the CLI test run
+TINY = ["--mesh", "torus:builtin", "--points", "2000", "--grids", "32"]
+ONE_RUN = ["--repeat", "1", "--warmup", "0", "--no-open3d", "--workers", "1"]
+
 
 def test_tiny_suite_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
     rc = benchmark.main(
         [
-            "--mesh",
-            "torus:builtin",
-            "--points",
-            "2000",
-            "--grids",
-            "32",
-            "--backends",
-            "numpy",
-            "warp-cpu-1",
-            "nonexistent-backend",
-            "--backend-grids",
-            "16",
-            "--repeat",
-            "1",
-            "--warmup",
-            "0",
-            "--no-open3d",
-            "--workers",
-            "1",
-            "--json",
-            str(out),
-            "--quiet",
+            *TINY,
+            *["--backends", "numpy", "warp-cpu-1", "nonexistent-backend"],
+            *["--backend-grids", "16"],
+            *ONE_RUN,
+            *["--json", str(out), "--quiet"],
         ]
     )
     assert rc == 0
@@ -162,22 +149,10 @@ def test_cli_bench_end_to_end_exits_cleanly(tmp_path):
             "-m",
             "neusoga_warp",
             "bench",
-            "--mesh",
-            "torus:builtin",
-            "--points",
-            "2000",
-            "--grids",
-            "32",
+            *TINY,
             "--skip-backends",
-            "--repeat",
-            "1",
-            "--warmup",
-            "0",
-            "--no-open3d",
-            "--workers",
-            "1",
-            "--json",
-            str(out),
+            *ONE_RUN,
+            *["--json", str(out)],
         ],
         capture_output=True,
         text=True,

@@ -7,6 +7,7 @@ marching-cubes case occurs).
 
 import numpy as np
 import pytest
+from conftest import mesh_methods
 from scipy.spatial import cKDTree
 
 from neusoga_warp.errors import NeusogaError
@@ -16,7 +17,6 @@ from neusoga_warp.mesh import (
     MC_BYTES_PER_VOXEL,
     marching_cubes_chunked,
     mesh_from_field,
-    vtk_available,
 )
 
 #: vertex positions of chunked and one-shot meshes differ only by float32
@@ -40,16 +40,7 @@ def noise_field(G: int) -> np.ndarray:
 
 
 def _methods():
-    out = [pytest.param("skimage", id="skimage")]
-    if vtk_available():
-        out.append(pytest.param("vtk", id="vtk"))
-    try:
-        import warp  # noqa: F401
-
-        out.append(pytest.param("warp", id="warp-cpu"))
-    except ImportError:
-        pass
-    return out
+    return mesh_methods(reference=True)
 
 
 def _plane_bytes(G: int) -> int:

@@ -7,7 +7,7 @@ relative, on analytic fields (sphere, torus) and on a real model's field.
 
 import numpy as np
 import pytest
-from conftest import FIXTURES
+from conftest import FIXTURES, mesh_methods
 
 from neusoga_warp.backends import get_backend
 from neusoga_warp.grid import GridSpec
@@ -26,16 +26,7 @@ VOLUME_RTOL = 1e-3
 
 
 def _others():
-    out = []
-    if vtk_available():
-        out.append(pytest.param("vtk", id="vtk"))
-    try:
-        import warp  # noqa: F401
-
-        out.append(pytest.param("warp", id="warp-cpu"))
-    except ImportError:
-        pass
-    return out
+    return mesh_methods(reference=False)
 
 
 def _sphere(G):
