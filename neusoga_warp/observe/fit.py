@@ -353,7 +353,11 @@ def fit_rings(
     if solid is not None:
         from scipy import ndimage
 
-        dist = ndimage.distance_transform_edt(np.pad(np.asarray(solid, bool), 1))
+        from .solidify import sq_edt
+
+        # the same distances as ndimage.distance_transform_edt (square roots of the
+        # exact squared integers), from the faster transform when installed
+        dist = np.sqrt(sq_edt(np.pad(np.asarray(solid, bool), 1)))
         # crop pixel (i, j) has its centre at -1/pixel + offset + i + 0.5 (pixel
         # units); the pad shifts indices by one
         o0 = -1.0 / pixel + np.asarray(solid_offset, dtype=np.float64) + 0.5 - 1.0
@@ -429,14 +433,17 @@ def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
     removes (panels seen edge-on, thin walls; a corner loses well under a
     pixel).
     """
-    from scipy import ndimage
 
     m = np.pad(np.asarray(solid, bool), width_px + 1)
     area = int(m.sum())
     if area == 0:
         return 0, 0
-    core = ndimage.distance_transform_edt(m) > width_px
-    opened = ndimage.distance_transform_edt(~core) <= width_px if core.any() else core
+    from .solidify import sq_edt
+
+    # squared distances are exact integers: d > w is d^2 > w^2 (as on SciPy's floats)
+    w2 = width_px * width_px
+    core = sq_edt(m) > w2
+    opened = sq_edt(~core) <= w2 if core.any() else core
     return area, int((m & ~opened).sum())
 
 
