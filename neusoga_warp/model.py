@@ -29,6 +29,7 @@ FORMAT_VERSION = 2
 VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
 AXIS_NAMES = ("x", "y", "z")
 FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
+HOLES = ("nested", "fill")  # Params.holes: slices' holes by nesting, or every enclosure filled
 FITS = ("points", "raster")  # Params.fit: rings fitted to the points, or the raster contour
 FALLBACK_DELTA_PX = 1.0  # delta of a model assembled without observation (delta_px "auto")
 RING_SUBPIXEL = 64  # ring coordinates are stored in units of 1/64 pixel (`ring_unit`)
@@ -96,6 +97,10 @@ class Params:
     # (observe.fit); "raster" = the pixel-lattice contour (format-1 files)
     fit: str = "points"
     corner_deg: float = 50.0  # turning angle that makes a fitted vertex a corner (fit="points")
+    # slices' holes: "nested" = a region inside a boundary inside an enclosed region is a
+    # hole (even-odd nesting of the dotted boundaries, observe.nesting); "fill" = SPEC
+    # 6.4 as written, everything enclosed is solid
+    holes: str = "nested"
 
     @property
     def pixel(self) -> float:
@@ -179,6 +184,10 @@ class Params:
             (
                 isinstance(self.fit, str) and self.fit in FITS,
                 f"fit must be one of {', '.join(FITS)}, got {self.fit!r}",
+            ),
+            (
+                self.holes in HOLES,
+                f"holes must be one of {', '.join(HOLES)}, got {self.holes!r}",
             ),
             (
                 _finite(self.corner_deg) and 0 < self.corner_deg <= 180,
@@ -472,6 +481,7 @@ class Model:
                 "outlier_ratio": 0.0,
                 "sheet_px": 0,
                 "mend_px": 0,
+                "holes": "fill",
             }
             params = Params(**{**old, **pd}).validate()
             views = [

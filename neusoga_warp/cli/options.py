@@ -45,6 +45,8 @@ PARAM_HELP = {
     "half the point spacing)",
     "fit": "rings fitted to the points as control polygons, or the raster contour",
     "corner_deg": "turning angle (degrees) that keeps a fitted vertex as a sharp corner",
+    "holes": "slices' holes: nested (a boundary inside an enclosed region bounds a hole, "
+    "even-odd) or fill (everything a boundary encloses is solid, SPEC 6.4)",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",
@@ -64,7 +66,11 @@ PARAM_HELP = {
     "for objects not aligned with the axes; the mesh is mapped back to world)",
 }
 #: choices of the str parameters that have a fixed set of values
-PARAM_CHOICES = {"frame": ["axes", "pca"], "fit": ["points", "raster"]}
+PARAM_CHOICES = {
+    "frame": ["axes", "pca"],
+    "fit": ["points", "raster"],
+    "holes": ["nested", "fill"],
+}
 
 
 def log(args, msg: str) -> None:

@@ -192,6 +192,11 @@ def observe_image(task: ImageTask) -> ImageResult:
         chord_factor=params.chord_factor,
         sheet_px=params.sheet_px,
     )
+    is_slice = task.keep_mask or (task.points is not None and task.points.shape[1] == 3)
+    if params.holes == "nested" and is_slice:  # (a view is a silhouette: filled)
+        from .nesting import cut_nested_holes
+
+        sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius)
     t1 = time.perf_counter()
     rings = trace_rings(sol.mask, task.offset, params, task.points)
     t2 = time.perf_counter()

@@ -1,0 +1,146 @@
+"""Holes of a slice by the nesting of its boundaries (even-odd), not by filling everything.
+
+SPEC 6.4 recovers a slice's solid area as ``erode(fill_holes(dilate(M)))``:
+every region the dilated boundary dots enclose becomes solid.  That is right
+for a section with one boundary, and wrong for a section with a hole: a
+z-slice through a torus holds two dotted circles (the outer and the inner
+equator), and filling makes the annulus a disc, so the z-stack says "solid"
+across the torus' hole (as do a wall's hole, a handle's loop, a tub's inside
+when its wall is resolved).  The vote's median of three axes then picks the
+larger of the two other stacks there and the surface bulges into the hole.
+
+A point cloud's points lie on the surface, so every dotted boundary in a
+slice separates inside from outside.  With the boundaries dilated into bands
+(`dilate`), the background regions nest: the region around everything is
+outside (depth 0), a region enclosed by one band is inside (depth 1), a
+region inside a band that lies inside an inside region is outside again
+(depth 2), and so on.  `nested_holes` returns the background regions of
+even depth >= 2: the holes that `fill_holes` filled.  Where two boundaries
+come closer than the closing radius their bands merge and the region between
+them is lost; there nothing changes (a thin wall keeps being filled as today).
+
+Connectivity: bands 8-connected, background 4-connected (the pair that keeps
+planar nesting consistent; `fill_holes` labels the background 4-connected).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+MAX_NEST_PX = 24  # the widest radius the nesting is read at (Params.open_radius_cap's default)
+
+
+def _touching(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Unique (label in a, label in b) pairs of 4-neighbouring pixels, both labels > 0."""
+    out = []
+    for x, y in (
+        (a[:, :-1], b[:, 1:]),
+        (a[:, 1:], b[:, :-1]),
+        (a[:-1, :], b[1:, :]),
+        (a[1:, :], b[:-1, :]),
+    ):
+        t = (x > 0) & (y > 0)
+        out.append(np.stack([x[t], y[t]], axis=1))
+    return np.unique(np.concatenate(out), axis=0)
+
+
+def nested_holes(
+    dots: np.ndarray,
+    solid: np.ndarray,
+    radius: int,
+    min_area_px: int = 9,
+    *,
+    with_bands: bool = False,
+):
+    """The parts of ``solid`` that lie inside a second boundary: even nesting depth >= 2.
+
+    ``dots``: the slice's occupied pixels; ``solid``: its closing (same shape,
+    padded so that nothing touches the image border); ``radius``: the closing
+    radius.  Inside the solid, the *bands* (pixels within ``radius`` of a
+    dot) separate dot-free *regions*.  The outside of the solid has depth 0; a
+    region touching the outside directly (across a chord that closed a gap),
+    or through one band, has depth 1, and each further band crossed adds one.
+    Returns the regions of even depth >= 2 with at least ``min_area_px``
+    pixels (bool, same shape), and with ``with_bands`` the number of bands.
+    """
+    from .solidify import dilate_disk
+
+    solid = np.asarray(solid, dtype=bool)
+    near = dilate_disk(np.asarray(dots, dtype=bool), max(int(radius), 1))
+    band, nf = ndimage.label(solid & near, structure=_EIGHT)
+    free, nb = ndimage.label(solid & ~near)
+    out = np.zeros(solid.shape, dtype=bool)
+
+    def ret(h):
+        return (h, nf) if with_bands else h
+
+    if nf < 2 or nb < 2:  # depth 2 needs a band inside a region inside the solid
+        return ret(out)
+    outside = (~solid).astype(np.int64)  # one node: label 1
+    fb = _touching(free, band)
+    fo = _touching(free, outside)[:, 0]
+    bo = _touching(band, outside)[:, 0]
+    bands_of = [[] for _ in range(nb + 1)]
+    regions_of = [[] for _ in range(nf + 1)]
+    for g, f in fb:
+        bands_of[g].append(f)
+        regions_of[f].append(g)
+    depth = np.full(nb + 1, -1)
+    seen = np.zeros(nf + 1, dtype=bool)
+    # depth 1: regions touching the outside, directly or through a band that does
+    level = set(fo.tolist())
+    for f in np.unique(bo):
+        seen[f] = True
+        level.update(regions_of[f])
+    d = 1
+    while level:
+        for g in level:
+            depth[g] = d
+        nxt = set()
+        for g in level:
+            for f in bands_of[g]:
+                if not seen[f]:
+                    seen[f] = True
+                    nxt.update(h for h in regions_of[f] if depth[h] < 0)
+        level = {h for h in nxt if depth[h] < 0}
+        d += 1
+    even = (depth >= 2) & (depth % 2 == 0)
+    if not even.any():
+        return ret(out)
+    area = np.bincount(free.ravel(), minlength=nb + 1)
+    even &= area >= min_area_px
+    even[0] = False
+    return ret(even[free])
+
+
+def cut_nested_holes(
+    crop: np.ndarray, solid: np.ndarray, radius: int, min_area_px: int = 9
+) -> np.ndarray:
+    """``solid`` (the closing of the dots ``crop`` at ``radius``) with its nested holes open.
+
+    A hole region ``H`` lies farther than ``radius`` from every dot; opening it
+    takes out ``dilate(H, radius)``, which reaches back to the dots of the
+    boundary around it (as the closing's erosion would have).
+    """
+    from .solidify import dilate_disk
+
+    r0 = max(int(radius), 1)
+    # a dotted inner boundary can keep a gap wider than the closing closed (the
+    # outer one was closed by the chords or the rescue): the nesting is read again
+    # at doubling radii up to MAX_NEST_PX (bands closer than twice that merge)
+    radii = [r0]
+    while radii[-1] < MAX_NEST_PX:
+        radii.append(min(2 * radii[-1], MAX_NEST_PX))
+    for r in radii:
+        pad = r + 1
+        dots = np.pad(np.asarray(crop, dtype=bool), pad)
+        sol = np.pad(np.asarray(solid, dtype=bool), pad)
+        holes, bands = nested_holes(dots, sol, r, min_area_px, with_bands=True)
+        if holes.any():
+            cut = dilate_disk(holes, r)[pad:-pad, pad:-pad]
+            return solid & ~cut
+        if bands < 2:  # a wider radius only merges bands: no nesting to find
+            break
+    return solid
