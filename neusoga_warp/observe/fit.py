@@ -64,6 +64,7 @@ TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at lea
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
+SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
 
 
 def point_spacing(uv: np.ndarray) -> float:
@@ -341,7 +342,10 @@ def fit_rings(
     if uv is not None and len(uv) >= 3:
         pts = np.asarray(uv, dtype=np.float64) / pixel
         tree = cKDTree(pts)
-        d, _ = tree.query(pts, k=2)
+        # the median nearest-neighbour distance of at most ~SPACING_QUERIES points
+        # (every k-th): the median of all of them to well under 1% (a 100k-point view:
+        # 0.3 s of queries -> 6 ms)
+        d, _ = tree.query(pts[:: max(1, len(pts) // SPACING_QUERIES)], k=2)
         spacing = float(np.median(d[:, 1]))
         wp = None if w is None else np.asarray(w, dtype=np.float64) / pixel
     # the control polygon's tolerance: at least tol_px, and at least a fraction
