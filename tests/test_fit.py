@@ -182,3 +182,25 @@ def test_off_grid_rings_stay_float_lists(tmp_path):
     back = load_model(save_model(m, tmp_path / "m.json"))
     for r1, r2 in zip(m.views[0].rings, back.views[0].rings, strict=True):
         np.testing.assert_array_equal(r1, r2)
+
+
+def test_thin_area_equals_distance_thresholds():
+    """`thin_area`'s disk erosion/dilation equal the EDT thresholds d > w, d <= w."""
+    from scipy import ndimage
+
+    from neusoga_warp.observe.fit import thin_area
+
+    def by_edt(solid, w):
+        m = np.pad(solid, w + 1)
+        core = ndimage.distance_transform_edt(m) > w
+        opened = ndimage.distance_transform_edt(~core) <= w if core.any() else core
+        return int(m.sum()), int((m & ~opened).sum())
+
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        img = ndimage.binary_dilation(
+            rng.uniform(size=(90, 70)) < 0.02, iterations=int(rng.integers(1, 5))
+        )
+        img &= rng.uniform(size=img.shape) < 0.97
+        for w in (1, 2, 3):
+            assert thin_area(img, w) == by_edt(img, w)

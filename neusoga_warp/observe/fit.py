@@ -430,6 +430,11 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     return float(np.percentile(ds, percentile)) if ds else 0.0
 
 
+def _disk(r: int) -> np.ndarray:
+    i, j = np.mgrid[-r : r + 1, -r : r + 1]
+    return i * i + j * j <= r * r
+
+
 def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
     """(solid area, area of its parts thinner than about ``2 width_px + 1`` px), pixels.
 
@@ -437,17 +442,18 @@ def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
     removes (panels seen edge-on, thin walls; a corner loses well under a
     pixel).
     """
+    from scipy import ndimage
 
     m = np.pad(np.asarray(solid, bool), width_px + 1)
     area = int(m.sum())
     if area == 0:
         return 0, 0
-    from .solidify import sq_edt
-
-    # squared distances are exact integers: d > w is d^2 > w^2 (as on SciPy's floats)
-    w2 = width_px * width_px
-    core = sq_edt(m) > w2
-    opened = sq_edt(~core) <= w2 if core.any() else core
+    # erosion / dilation by the disk x^2 + y^2 <= w^2 are exactly the distance
+    # thresholds d > w / d <= w (pixel centres); the image is padded, so the
+    # border plays no part
+    disk = _disk(width_px)
+    core = ndimage.binary_erosion(m, structure=disk)
+    opened = ndimage.binary_dilation(core, structure=disk) if core.any() else core
     return area, int((m & ~opened).sum())
 
 

@@ -29,11 +29,13 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+SMALL_DISK_PX = 4  # up to this radius the bands are a disk dilation, beyond a distance transform
 MAX_NEST_PX = 24  # the widest radius the nesting is read at (Params.open_radius_cap's default)
 
 
 def _touching(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Unique (label in a, label in b) pairs of 4-neighbouring pixels, both labels > 0."""
+    nb = int(b.max()) + 1
     out = []
     for x, y in (
         (a[:, :-1], b[:, 1:]),
@@ -42,8 +44,9 @@ def _touching(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         (a[1:, :], b[:-1, :]),
     ):
         t = (x > 0) & (y > 0)
-        out.append(np.stack([x[t], y[t]], axis=1))
-    return np.unique(np.concatenate(out), axis=0)
+        out.append(x[t].astype(np.int64) * nb + y[t])
+    key = np.unique(np.concatenate(out))
+    return np.stack([key // nb, key % nb], axis=1)
 
 
 def nested_holes(
@@ -53,6 +56,7 @@ def nested_holes(
     min_area_px: int = 9,
     *,
     with_bands: bool = False,
+    dist2: np.ndarray | None = None,
 ):
     """The parts of ``solid`` that lie inside a second boundary: even nesting depth >= 2.
 
@@ -63,25 +67,50 @@ def nested_holes(
     region touching the outside directly (across a chord that closed a gap),
     or through one band, has depth 1, and each further band crossed adds one.
     Returns the regions of even depth >= 2 with at least ``min_area_px``
-    pixels (bool, same shape), and with ``with_bands`` the number of bands.
+    pixels (bool, same shape), and with ``with_bands`` also whether a wider
+    radius could find more: a band away from the outside spans at least
+    ``4 radius + 8`` px (a ring whose gap the closing left open).
+    ``dist2``: the squared distance of every pixel to the nearest dot, if at
+    hand (`solidify.sq_edt` of ``~dots``).
     """
     from .solidify import dilate_disk
 
     solid = np.asarray(solid, dtype=bool)
-    near = dilate_disk(np.asarray(dots, dtype=bool), max(int(radius), 1))
+    r = max(int(radius), 1)
+    if dist2 is not None:
+        near = dist2 <= r * r
+    elif r == 1:
+        near = dilate_disk(np.asarray(dots, bool), 1)
+    else:  # the disk x^2 + y^2 <= r^2, the same set as the distance threshold
+        i, j = np.mgrid[-r : r + 1, -r : r + 1]
+        near = ndimage.binary_dilation(np.asarray(dots, bool), structure=i * i + j * j <= r * r)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
     free, nb = ndimage.label(solid & ~near)
     out = np.zeros(solid.shape, dtype=bool)
-
-    def ret(h):
-        return (h, nf) if with_bands else h
-
-    if nf < 2 or nb < 2:  # depth 2 needs a band inside a region inside the solid
-        return ret(out)
+    if nf < 2:  # depth 2 needs a band inside a region inside the solid
+        return (out, False) if with_bands else out
     outside = (~solid).astype(np.int64)  # one node: label 1
+    bo = np.unique(_touching(band, outside)[:, 0])
+
+    def grow() -> bool:
+        # a wider radius helps only if a band away from the outside is large
+        # enough to be a ring with a gap (not a few dots inside the solid)
+        inner = np.ones(nf + 1, dtype=bool)
+        inner[0] = False
+        inner[bo] = False
+        if not inner.any():
+            return False
+        span = 4 * r + 8
+        return any(
+            inner[i + 1] and max(b[0].stop - b[0].start, b[1].stop - b[1].start) >= span
+            for i, b in enumerate(ndimage.find_objects(band))
+            if b is not None
+        )
+
+    if nb < 2:
+        return (out, grow()) if with_bands else out
     fb = _touching(free, band)
     fo = _touching(free, outside)[:, 0]
-    bo = _touching(band, outside)[:, 0]
     bands_of = [[] for _ in range(nb + 1)]
     regions_of = [[] for _ in range(nf + 1)]
     for g, f in fb:
@@ -91,7 +120,7 @@ def nested_holes(
     seen = np.zeros(nf + 1, dtype=bool)
     # depth 1: regions touching the outside, directly or through a band that does
     level = set(fo.tolist())
-    for f in np.unique(bo):
+    for f in bo:
         seen[f] = True
         level.update(regions_of[f])
     d = 1
@@ -107,12 +136,13 @@ def nested_holes(
         level = {h for h in nxt if depth[h] < 0}
         d += 1
     even = (depth >= 2) & (depth % 2 == 0)
+    if even.any():
+        area = np.bincount(free.ravel(), minlength=nb + 1)
+        even &= area >= min_area_px
+        even[0] = False
     if not even.any():
-        return ret(out)
-    area = np.bincount(free.ravel(), minlength=nb + 1)
-    even &= area >= min_area_px
-    even[0] = False
-    return ret(even[free])
+        return (out, grow()) if with_bands else out
+    return (even[free], True) if with_bands else even[free]
 
 
 def cut_nested_holes(
@@ -124,7 +154,7 @@ def cut_nested_holes(
     takes out ``dilate(H, radius)``, which reaches back to the dots of the
     boundary around it (as the closing's erosion would have).
     """
-    from .solidify import dilate_disk
+    from .solidify import sq_edt
 
     r0 = max(int(radius), 1)
     # a dotted inner boundary can keep a gap wider than the closing closed (the
@@ -133,14 +163,21 @@ def cut_nested_holes(
     radii = [r0]
     while radii[-1] < MAX_NEST_PX:
         radii.append(min(2 * radii[-1], MAX_NEST_PX))
+    crop = np.asarray(crop, dtype=bool)
+    if not crop.any() or not np.any(solid):
+        return solid
+    pad = 0
     for r in radii:
-        pad = r + 1
-        dots = np.pad(np.asarray(crop, dtype=bool), pad)
-        sol = np.pad(np.asarray(solid, dtype=bool), pad)
-        holes, bands = nested_holes(dots, sol, r, min_area_px, with_bands=True)
+        if r + 1 > pad:  # (re)pad for this radius; most slices stop at the first
+            pad = r + 1 if r == r0 else radii[-1] + 1
+            dots = np.pad(crop, pad)
+            sol = np.pad(np.asarray(solid, dtype=bool), pad)
+            # small radii: a disk dilation is cheaper than a distance transform
+            dist2 = None if r <= SMALL_DISK_PX and r == r0 else sq_edt(~dots)
+        holes, grow = nested_holes(dots, sol, r, min_area_px, with_bands=True, dist2=dist2)
         if holes.any():
-            cut = dilate_disk(holes, r)[pad:-pad, pad:-pad]
-            return solid & ~cut
-        if bands < 2:  # a wider radius only merges bands: no nesting to find
+            cut = sq_edt(~holes) <= r * r
+            return solid & ~cut[pad:-pad, pad:-pad]
+        if not grow:  # no ring inside the solid that a wider radius could close
             break
     return solid
