@@ -341,7 +341,10 @@ def fit_rings(
     spacing = 1.0
     if uv is not None and len(uv) >= 3:
         pts = np.asarray(uv, dtype=np.float64) / pixel
-        tree = cKDTree(pts)
+        # a large image (a view of 10^5 points): the unbalanced tree builds ~2x
+        # faster and queries no slower (the same exact neighbours)
+        big = len(pts) > 20000
+        tree = cKDTree(pts, balanced_tree=not big, compact_nodes=not big)
         # the median nearest-neighbour distance of at most ~SPACING_QUERIES points
         # (every k-th): the median of all of them to well under 1% (a 100k-point view:
         # 0.3 s of queries -> 6 ms)
