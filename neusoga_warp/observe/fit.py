@@ -424,11 +424,12 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     ds = []
     for st in stacks:
         dense = [_densify(s.rings, pixel) for s in st.sheets]
-        for a, b in itertools.pairwise(dense):
-            if len(a) == 0 or len(b) == 0:
+        trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
+        for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
+            if ta is None or tb is None:
                 continue
-            dab, _ = cKDTree(b).query(a)
-            dba, _ = cKDTree(a).query(b)
+            dab, _ = tb.query(a)
+            dba, _ = ta.query(b)
             ds.append(0.5 * (dab.mean() + dba.mean()))
     return float(np.percentile(ds, percentile)) if ds else 0.0
 
