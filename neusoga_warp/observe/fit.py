@@ -65,6 +65,8 @@ MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, 
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
 SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
+MAX_SLAB_POINTS = 100_000  # most points a slab's fit reads (an even subsample beyond)
+MAX_VIEW_POINTS = 1_000_000  # most points a view's fit reads
 
 
 def point_spacing(uv: np.ndarray) -> float:
@@ -339,6 +341,14 @@ def fit_rings(
 
     tree, pts, wp = None, None, None
     spacing = 1.0
+    if uv is not None and len(uv) > (cap := MAX_VIEW_POINTS if outer else MAX_SLAB_POINTS):
+        # a very dense image (10^7 points: a slab holds ~5 10^5, a view all of
+        # them): an even subsample (every k-th point) still has tens of points per
+        # pixel of boundary, and its k-d tree costs a fraction.  Images of clouds up
+        # to ~10^6 points are below the caps and read every point.
+        keep = (np.arange(cap) * (len(uv) / cap)).astype(np.int64)
+        uv = uv[keep]
+        w = None if w is None else w[keep]
     if uv is not None and len(uv) >= 3:
         pts = np.asarray(uv, dtype=np.float64) / pixel
         # a large image (a view of 10^5 points): the unbalanced tree builds ~2x
