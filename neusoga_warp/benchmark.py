@@ -223,6 +223,19 @@ def time_field(backend, model, g: int, *, consensus=None, repeat: int = 3, warmu
     return row, out
 
 
+def write_floor(g: int, *, repeat: int = 5) -> dict:
+    """The memory floor of a g^3 float32 field, in this process: seconds to fill the
+    preallocated, touched volume (what `time_field` evaluates into) and to produce a
+    fresh one (``np.full``); medians of ``repeat``."""
+    import numpy as np
+
+    out = np.empty((g, g, g), np.float32)
+    out.fill(0.0)
+    fill = time_runs(lambda: out.fill(0.5), repeat=repeat, warmup=1).median
+    fresh = time_runs(lambda: np.full((g, g, g), 0.5, np.float32), repeat=repeat, warmup=1).median
+    return {"floor_fill_s": fill, "floor_fresh_s": fresh}
+
+
 def run_backends(
     model,
     backends,
@@ -255,8 +268,9 @@ def run_backends(
     rows = []
     for g in grids:
         ref_med = ref_out = None
+        floor = write_floor(g)  # measured beside the backends, in this process
         for bid, be in bes.items():
-            row = {**(extra or {}), "backend": bid, "label": be.label, "grid": g}
+            row = {**(extra or {}), "backend": bid, "label": be.label, "grid": g, **floor}
             row["consensus"] = mode
             if bid == "numpy" and g > numpy_max:
                 row["status"] = f"skipped above {numpy_max}^3 (reference; --numpy-max)"
@@ -272,6 +286,9 @@ def run_backends(
                 warmup=(warmup if numpy_warmup is None else numpy_warmup) if ref else warmup,
             )
             row.update(fields)
+            # how far from writing the same volume (the best any backend could do)
+            row["x_floor_fill"] = row["median_s"] / floor["floor_fill_s"]
+            row["x_floor_fresh"] = row["median_s"] / floor["floor_fresh_s"]
             if ref:
                 ref_med, ref_out = row["median_s"], out
             elif ref_med is not None:
@@ -282,6 +299,7 @@ def run_backends(
                 f"  field {g:5d}^3 {bid:18s} {row['median_s']:9.4f} s "
                 f"[{row['min_s']:.4f}-{row['max_s']:.4f}]  {row['mvoxel_s']:8.1f} Mvox/s"
                 f"  x{_f(row.get('speedup_vs_numpy'), '.1f')}"
+                f"  {row['x_floor_fill']:.1f}x the write floor"
                 f"  peak {_f(row['eval_rss_mib'], '.0f')} MiB"
             )
             del out
@@ -678,7 +696,7 @@ def format_tables(result: dict) -> str:
             "",
             "field evaluation (evaluate_grid)",
             f"{'grid':>6} {'backend':<12} {'median s':>10} {'spread s':>17} {'Mvox/s':>9} "
-            f"{'x numpy':>8} {'peak MiB':>9}",
+            f"{'x numpy':>8} {'x floor':>8} {'peak MiB':>9}",
         ]
         for r in result["backends"]:
             if r.get("status") != "ok":
@@ -687,7 +705,15 @@ def format_tables(result: dict) -> str:
             lines.append(
                 f"{r['grid']:>5}^3 {r['backend']:<12} {r['median_s']:>10.4f} "
                 f"{r['min_s']:>8.4f}-{r['max_s']:<8.4f} {r['mvoxel_s']:>9.1f} "
-                f"{_f(r.get('speedup_vs_numpy'), '.1f'):>8} {_f(r['peak_rss_mib'], '.0f'):>9}"
+                f"{_f(r.get('speedup_vs_numpy'), '.1f'):>8} {_f(r.get('x_floor_fill'), '.1f'):>8} "
+                f"{_f(r['peak_rss_mib'], '.0f'):>9}"
+            )
+        floors = {r["grid"]: r for r in result["backends"] if "floor_fill_s" in r}
+        for g, r in sorted(floors.items()):
+            lines.append(
+                f"  write floor {g}^3 (same process): fill the volume {r['floor_fill_s']:.4f} s "
+                f"({g**3 / r['floor_fill_s'] / 1e6:.0f} Mvox/s), a fresh np.full "
+                f"{r['floor_fresh_s']:.4f} s; 'x floor' = median / the fill"
             )
         for bid, why in result["backends_skipped"].items():
             lines.append(f"  skipped {bid}: {why}")

@@ -46,6 +46,9 @@ def test_tiny_suite_json(tmp_path, capsys):
         assert len(r["times_s"]) == 1
         assert r["min_s"] <= r["median_s"] <= r["max_s"]
         assert r["mvoxel_s"] == pytest.approx(16**3 / r["median_s"] / 1e6, rel=1e-9)
+        # the write floor, measured in the same process, and the field's multiple of it
+        assert r["floor_fill_s"] > 0 and r["floor_fresh_s"] > 0
+        assert r["x_floor_fill"] == pytest.approx(r["median_s"] / r["floor_fill_s"], rel=1e-12)
         if r["backend"] != "numpy":
             # float32 kernels against the float64 reference (SPEC 9: atol 1e-4)
             assert r["max_abs_diff_vs_numpy"] <= 1e-4
