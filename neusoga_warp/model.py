@@ -35,6 +35,28 @@ FALLBACK_DELTA_PX = 1.0  # delta of a model assembled without observation (delta
 RING_SUBPIXEL = 64  # ring coordinates are stored in units of 1/64 pixel (`ring_unit`)
 
 
+#: auto slices: K = SLICES_FULL for SLICES_FULL_POINTS points and more, fewer for
+#: sparser clouds (each slab keeps enough points to close its rings), never below
+#: SLICES_MIN
+SLICES_FULL = 64
+SLICES_FULL_POINTS = 10_000
+SLICES_MIN = 24
+SLICES_EXPONENT = 0.4
+
+
+def auto_slices(n_points: int) -> int:
+    """Slices K for a cloud of ``n_points`` (``Params.slices = 0``).
+
+    ``K = 64 (n / 10^4)^0.4``, clipped to [24, 64]: 64 (SPEC 6.3) from 10^4
+    points on, 40 at 3,000.  At 3,000 points a slab of K = 64 holds ~80
+    points and its rings break up; measured on the 17 dev shapes (3k clean
+    points, 256^3, README design notes) K = 40 against 64 gave median F@1%
+    0.975 against 0.930.
+    """
+    k = SLICES_FULL * (max(int(n_points), 1) / SLICES_FULL_POINTS) ** SLICES_EXPONENT
+    return int(np.clip(round(k), SLICES_MIN, SLICES_FULL))
+
+
 def ring_unit(raster: int) -> float:
     """The quantum of stored ring coordinates: ``(2 / R) / RING_SUBPIXEL`` (plane units).
 
@@ -54,6 +76,7 @@ __all__ = [
     "Params",
     "Sheet",
     "Stack",
+    "auto_slices",
     "load_model",
     "save_model",
 ]
@@ -72,7 +95,9 @@ class Params:
     tau: float = 1.0  # PSPS transition fraction [tau]
     gamma: float = 0.75  # slab overlap [gamma]
     raster: int = 256  # raster resolution [R]
-    slices: int = 64  # slices per 2 units of domain [K]
+    # slices per 2 units of domain [K]; 0 = auto: from the number of points
+    # (`auto_slices`; SPEC 6.3's K = 64 from 10^4 points on), stored resolved in the model
+    slices: int = 0
     consensus: str = (
         "auto"  # hull | intersection | vote | auto (best fit to the points, autoselect)
     )
@@ -134,8 +159,8 @@ class Params:
                 f"raster resolution must be an integer in 16..8192, got {self.raster}",
             ),
             (
-                isinstance(self.slices, (int, np.integer)) and 1 <= self.slices <= 4096,
-                f"slices must be an integer in 1..4096, got {self.slices}",
+                isinstance(self.slices, (int, np.integer)) and 0 <= self.slices <= 4096,
+                f"slices must be an integer in 1..4096 (or 0: auto), got {self.slices}",
             ),
             (
                 _finite(self.simplify_px) and self.simplify_px >= 0,
@@ -348,6 +373,10 @@ class Model:
         for a, st in enumerate(self.stacks):
             if st.axis != a:
                 raise NeusogaError(f"stack {a} is along axis {st.axis}; expected {a}")
+        if self.params.slices == 0:  # a model assembled by hand: SPEC 6.3's default
+            from dataclasses import replace
+
+            self.params = replace(self.params, slices=SLICES_FULL)
         if self.params.delta_px == 0:
             # "auto" is resolved by observation (observe.fit.auto_delta_px); a model
             # assembled by hand (tools, tests) gets SPEC 6.6's fixed 1 px

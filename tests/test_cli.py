@@ -90,7 +90,7 @@ def test_help_shows_defaults(capsys):
         "(default: 0.2)",
         "(default: 0.75)",
         "(default: 256)",
-        "(default: 64)",
+        "from 10^4 points on) (default: 0)",  # slices: 0 = from the number of points
     ):
         assert s in text
 
@@ -134,7 +134,7 @@ def test_bad_input_one_line_and_no_output(tmp_path, name):
         (["--eps", "-1"], "eps"),
         (["--gamma", "0.1"], "gamma"),
         (["--raster", "3"], "raster"),
-        (["--slices", "0"], "slices"),
+        (["--slices", "-1"], "slices"),
         (["--grid", "1"], "grid"),
         (["--max-memory", "lots"], "memory"),
         (["--sample", "2"], "sample"),

@@ -38,7 +38,8 @@ PARAM_HELP = {
     "tau": "PSPS transition fraction tau, in (0, 1]",
     "gamma": "slab overlap gamma (slab half-width = gamma * slice spacing)",
     "raster": "raster resolution R (pixels per side over [-1, 1])",
-    "slices": "slices K per 2 units of the normalized domain, on every axis",
+    "slices": "slices K per 2 units of the normalized domain, on every axis (0: from the "
+    "number of points, 64 from 10^4 points on)",
     "consensus": "final field: hull (Phase I), intersection (the paper), vote, "
     "auto (whichever of vote, intersection and hull fits the points best)",
     "simplify_px": "polygon simplification tolerance, pixels (fit=points: at least "

@@ -311,6 +311,14 @@ def observe_cloud(
     if drop.any():
         points = validate_points(points[~drop], "point cloud without its outliers")
     workers = default_workers() if workers is None else max(1, int(workers))
+    slices_auto = None
+    if params.slices == 0:  # auto: from the number of points kept (model.auto_slices)
+        from dataclasses import replace
+
+        from ..model import auto_slices
+
+        params = replace(params, slices=auto_slices(len(points)))
+        slices_auto = {"n_points": len(points), "slices": params.slices}
     with stage(timings, "normalize"):
         if params.frame == "pca":
             # principal axes first, then SPEC 6.1 in that frame (Model: q = (R p - c) / s)
@@ -415,6 +423,8 @@ def observe_cloud(
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }
+    if slices_auto is not None:
+        meta["slices_auto"] = slices_auto
     if keep:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
     if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)
