@@ -135,18 +135,33 @@ def point_spacing_px(mask: np.ndarray) -> float:
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass."""
+    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass.
+
+    When the image's border ring is all background (every padded image here)
+    the outside is the one background component that contains it: the
+    result is ``labels != labels[0, 0]``, and the mask itself when the
+    background is a single component (nothing to fill).
+    """
     lab, n = ndimage.label(~mask)
-    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    if n <= 1 and (n == 0 or _ring_is_background(mask)):
+        return mask.copy()
+    if _ring_is_background(mask):
+        return lab != lab[0, 0]
     outside = np.zeros(n + 1, bool)
-    outside[border] = True
+    for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
+        outside[edge] = True
     outside[0] = False
     return ~outside[lab]
 
 
+def _ring_is_background(mask: np.ndarray) -> bool:
+    """The first and last rows and columns of ``mask`` are all False."""
+    return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
-    inner = ndimage.binary_erosion(mask, structure=ndimage.generate_binary_structure(2, 1))
+    inner = ndimage.binary_erosion(mask, structure=_CROSS)
     return int(mask.sum() - inner.sum())
 
 
@@ -168,18 +183,39 @@ def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None, fil
 
 
 class _Radii:
-    """The closing of one padded mask at each radius, each step computed once."""
+    """The closing of one mask at each radius, each step computed once.
 
-    def __init__(self, big: np.ndarray, dist_out: np.ndarray | None):
-        self.big, self.dist_out = big, dist_out
-        self._dil, self._filled, self._stats, self._solid = {}, {}, {}, {}
+    ``sub``: the mask cropped to its occupied bounding box.  It is padded by
+    ``pad`` (enough for radii below ``pad``) and re-padded by ``full_pad``
+    the first time a larger radius is asked for (the open-band rescue): every
+    closing lies inside the occupied box, so the padding only has to keep the
+    image border out of reach (``pad >= r + 1``), and the statistics of a
+    radius do not depend on it.
+    """
+
+    def __init__(self, sub: np.ndarray, pad: int, full_pad: int, transform: bool):
+        self.sub, self.full_pad, self.transform = sub, full_pad, transform
+        self._stats: dict[int, tuple[int, int, int]] = {}
+        self._frame(pad)
+
+    def _frame(self, pad: int) -> None:
+        self.pad = pad
+        self.big = np.pad(self.sub, pad)
+        self.dist_out = sq_edt(~self.big) if self.transform else None
+        self._dil, self._filled, self._solid = {}, {}, {}
+
+    def _reach(self, r: int) -> None:
+        if r + 1 > self.pad:
+            self._frame(max(self.full_pad, r + 1))
 
     def dil(self, r: int) -> np.ndarray:
+        self._reach(r)
         if r not in self._dil:
             self._dil[r] = dilate_disk(self.big, r, self.dist_out)
         return self._dil[r]
 
     def filled(self, r: int) -> np.ndarray:
+        self._reach(r)
         if r not in self._filled:
             self._filled[r] = fill_holes(self.dil(r))
         return self._filled[r]
@@ -193,10 +229,19 @@ class _Radii:
         return self._stats[r]
 
     def solid(self, r: int) -> np.ndarray:
-        """``close_fill(big, r)[0]``."""
+        """``close_fill(big, r)[0]`` in the current frame (``self.big``)."""
+        self._reach(r)
         if r not in self._solid:
             self._solid[r] = close_fill(self.big, 0)[0] if r == 0 else erode_disk(self.filled(r), r)
         return self._solid[r]
+
+
+def _box(mask: np.ndarray) -> tuple[slice, slice] | None:
+    """The occupied bounding box of ``mask`` as slices (None when empty)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
 
 
 def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,15 +299,13 @@ def solidify(
         Minimum half-thickness of a part, pixels (`thicken_sheets`); 0: off.
     """
     mask = np.asarray(mask, dtype=bool)
-    R0, R1 = mask.shape
     if not mask.any():
         return SolidifyResult(mask.copy(), 0, [])
     cap = radius if radius is not None else radius_cap
     rescue = radius is None and open_radius_cap > cap
-    pad = (open_radius_cap if rescue else cap) + 1
-    big = np.pad(mask, pad)
-    dist_out = sq_edt(~big) if cap > 0 else None
-    radii = _Radii(big, dist_out)
+    # everything up to the chords happens on the occupied box, padded (`_Radii`)
+    box = _box(mask)
+    radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1, cap > 0)
     tried = []
     if radius is not None:
         best = radius
@@ -305,12 +348,38 @@ def solidify(
                     best = rr
                     break
     solid = radii.solid(best)
+    big, pad = radii.big, radii.pad
     if rescue and best < open_radius_cap:
         solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
-    solid = bridge_chords(solid, big, best, chord_factor)
-    solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
-    solid = thicken_sheets(solid, sheet_px)
-    return SolidifyResult(solid, best, tried)
+    # rounded in the frame of the crop padded by (open_radius_cap or cap) + 1
+    old_pad = (open_radius_cap if rescue else cap) + 1
+    origin = (box[0].start + old_pad - pad, box[1].start + old_pad - pad)
+    solid = bridge_chords(solid, big, best, chord_factor, origin=origin)
+    # the closing, the rescue and the chords stay inside the occupied box
+    h, w = radii.sub.shape
+    solid = _embed(solid[pad : pad + h, pad : pad + w], box, mask.shape, sheet_px)
+    solid = thicken_sheets(drop_small(solid, min_area_px), sheet_px)
+    out = np.zeros_like(mask)
+    out[_grow(box, sheet_px, mask.shape)] = solid
+    return SolidifyResult(out, best, tried)
+
+
+def _grow(box: tuple[slice, slice], m: int, shape: tuple[int, int]) -> tuple[slice, slice]:
+    """``box`` widened by ``m`` pixels on every side, clipped to ``shape``."""
+    return tuple(
+        slice(max(b.start - m, 0), min(b.stop + m, n)) for b, n in zip(box, shape, strict=True)
+    )
+
+
+def _embed(part: np.ndarray, box, shape, m: int) -> np.ndarray:
+    """``part`` (the size of ``box``) inside the frame ``_grow(box, m, shape)``."""
+    frame = _grow(box, m, shape)
+    out = np.zeros(tuple(f.stop - f.start for f in frame), bool)
+    out[
+        box[0].start - frame[0].start : box[0].stop - frame[0].start,
+        box[1].start - frame[1].start : box[1].stop - frame[1].start,
+    ] = part
+    return out
 
 
 def _opening(big: np.ndarray, w: int) -> np.ndarray:
@@ -390,8 +459,9 @@ def rescue_open_parts(
     Seen on the bunny at 100k points: the adaptive radius stays at 1-2 px, a
     small ring beside the head fills, so the whole-image rescue (which needs
     nothing to have filled) never ran, and the head's ring, open where the
-    scan has a hole, left surfaces inside the solid.  ``mask`` is padded by
-    at least ``open_radius_cap + 1``.
+    scan has a hole, left surfaces inside the solid.  ``solid`` and ``mask``
+    share one frame (any padding); the growing closings run on the thin
+    parts' dots cropped to their box and padded by ``open_radius_cap + 1``.
     """
     lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
     if n == 0:
@@ -404,18 +474,34 @@ def rescue_open_parts(
     if not thin.any():
         return solid
     dots = mask & thin[lab]
-    dist = sq_edt(~dots)
+    box = _box(dots)
+    if box is None:
+        return solid
+    # on the dots' occupied box padded by the largest radius + 1 (what closes
+    # stays inside the box; see `_Radii`)
+    p = open_radius_cap + 1
+    dist = sq_edt(~np.pad(dots[box], p))
     for rr in range(r + 1, open_radius_cap + 1):
         dil = dist <= rr * rr
-        filled = fill_holes(dil)
+        lab_bg, n_bg = ndimage.label(~dil)
+        if n_bg <= 1:  # no hole: filling adds nothing
+            continue
+        filled = lab_bg != lab_bg[0, 0]
         area = int(filled.sum())
         if area - int(dil.sum()) >= open_fill * area:
-            return solid | erode_disk(filled, rr)
+            out = solid.copy()
+            out[box] |= erode_disk(filled, rr)[p:-p, p:-p]
+            return out
     return solid
 
 
 def bridge_chords(
-    solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2.0, min_sag: float = 1.0
+    solid: np.ndarray,
+    mask: np.ndarray,
+    r: int,
+    factor: float = 2.0,
+    min_sag: float = 1.0,
+    origin: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Fill the scallops a radius-``r`` closing leaves between boundary dots.
 
@@ -443,6 +529,11 @@ def bridge_chords(
       hold together so that it is not dropped as stray points).
 
     Then fill what the chords enclose.  ``factor = 0`` returns ``solid``.
+    ``origin``: the coordinates of pixel (0, 0) in which midpoints and chord
+    pixels are rounded (``np.rint`` rounds halves to even, so the rounding
+    of a frame depends on the parity of its offset; `solidify` passes the
+    offset of the frame it used before working on the occupied box, keeping
+    its results bit for bit).
     """
     from scipy.spatial import cKDTree
 
@@ -450,7 +541,8 @@ def bridge_chords(
         return solid
     # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
     edge = solid & ~ndimage.binary_erosion(solid, structure=np.ones((3, 3), bool))
-    dots = np.argwhere(mask & edge)
+    o = np.asarray(origin, dtype=np.int64)
+    dots = np.argwhere(mask & edge) + o
     if len(dots) < 2:
         return solid
     pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
@@ -458,9 +550,9 @@ def bridge_chords(
         return solid
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
     mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
-    dist, _ = cKDTree(np.argwhere(mask)).query(mid, k=1)
+    dist, _ = cKDTree(np.argwhere(mask) + o).query(mid, k=1)
     keep = dist >= half - 1e-9  # Gabriel: the two ends are the nearest dots to the midpoint
-    mi = np.rint(mid).astype(np.int64)
+    mi = np.rint(mid).astype(np.int64) - o
     keep &= ~solid[mi[:, 0], mi[:, 1]]
     d = pb - pa
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
@@ -468,12 +560,12 @@ def bridge_chords(
     depth = sag + 1.5
     side = np.zeros(len(pairs), bool)
     for sign in (1.0, -1.0):
-        pr = np.rint(mid + sign * depth[:, None] * nrm).astype(np.int64)
+        pr = np.rint(mid + sign * depth[:, None] * nrm).astype(np.int64) - o
         ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
         ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
         side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
     lab, area = component_areas(solid)
-    ia, ib = dots[pairs[:, 0]], dots[pairs[:, 1]]
+    ia, ib = dots[pairs[:, 0]] - o, dots[pairs[:, 1]] - o
     speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
     keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
     if not keep.any():
@@ -484,7 +576,7 @@ def bridge_chords(
     t = (np.arange(idx.size) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(
         steps - 1, steps
     )
-    pts = np.rint(a[idx] + t[:, None] * (b[idx] - a[idx])).astype(np.int64)
+    pts = np.rint(a[idx] + t[:, None] * (b[idx] - a[idx])).astype(np.int64) - o
     out = solid.copy()
     out[pts[:, 0], pts[:, 1]] = True
     return fill_holes(out)

@@ -1,0 +1,494 @@
+"""Frozen copy of neusoga_warp/observe/solidify.py at 5efc76e (before issue 15's second
+speed pass): the reference the fast paths must reproduce bit for bit
+(tests/test_solidify_fast.py, bench/solidify_compare.py).  Do not edit.
+
+SPEC 6.4: recover the solid area of a raster mask with an adaptive closing radius.
+
+``solid = erode(fill_holes(dilate(M, D_r)), D_r)`` on the mask padded by
+``r + 1``, ``D_r`` the disk of radius ``r`` pixels.  A plain closing reopens
+dotted rings; filling between the dilation and the erosion keeps them closed.
+
+Dilation and erosion by a disk are thresholds of Euclidean distance
+transforms (``dilate(M, D_r) = {x : dist(x, M) <= r}``, ``erode(X, D_r) =
+{x : dist(x, not X) > r}``), which is exact for the disk ``x^2 + y^2 <= r^2``
+that scikit-image's ``disk(r)`` uses, and lets every candidate radius reuse one
+transform of the mask.  The transforms are squared distances (`sq_edt`:
+the ``edt`` package's, ~2x faster than SciPy's, or SciPy's squared and
+rounded), compared with ``r^2``: exact integers, so ``d^2 <= r^2`` is the same
+test as ``d <= r`` on SciPy's float distance, bit for bit.  Each radius's
+closing is computed once (`solidify` keeps the dilation, fill and result of
+every radius it tried), and radius 1 uses the 3x3 cross (the disk
+``x^2 + y^2 <= 1``) directly.
+
+The adaptive radius (decision, see README design notes):
+
+* ``r0`` from the projected point spacing: the 90th percentile of the
+  nearest-neighbour distance between occupied pixels, halved, rounded up
+  (a gap of ``g`` pixels closes under a dilation of radius ``g / 2``);
+* grow ``r`` one pixel at a time, up to ``radius_cap``, and keep the last
+  radius at which growing still *changed the topology*: the dilated dots
+  merged into fewer connected components, or filling jumped (a loop closed,
+  so ``fill_holes`` added its inside: more than ``fill_gain`` of the area
+  beyond what the dilation itself grew).  Stop after ``patience`` steps in
+  a row without such a change, unless the result at the kept radius is
+  still an open curve: a thin band (mean thickness ``2 A / P`` below
+  ``thin_factor * (r + 1)`` pixels) that filling did not fill.  A solid
+  region (one thick piece, nothing to fill) keeps ``r0``, so its concavities
+  are not rounded off; a dotted ring grows until its last gap closes.
+* components of the result smaller than ``min_area_px`` pixels are dropped
+  (a stray point must not become a ring of its own).
+* open-band rescue (``open_radius_cap``, issue 6): a sparse slice whose
+  dotted ring has gaps wider than ``2 * radius_cap`` never fills, and the
+  erosion leaves a few fragments where the section should be; one such
+  slice punches a hole through "intersection" and, on two axes at once,
+  through "vote" (seen on the L-block at 10k points: 1 slice in 6).  When no
+  radius up to the cap filled anything, keep growing up to
+  ``open_radius_cap`` and take the first radius at which filling adds at
+  least ``open_fill`` of the filled area (the ring closed).  If none does,
+  the section is genuinely open and the result is as before.
+  When other parts of the image did fill, the thin bands left over get the
+  same rescue on their own dots (`rescue_open_parts`).
+  ``open_radius_cap <= radius_cap`` turns both rescues off.
+* scallop chords (``chord_factor``, issue 6): the closing's edge sags
+  between the dots by up to ``r``; chords between neighbouring boundary dots
+  fill those scallops (`bridge_chords`).  ``chord_factor = 0`` turns them off.
+* sheets seen edge-on (``sheet_px``): a panel cut across is a line of dots
+  that the closing keeps 1-2 px wide, and a field of a polygon that thin
+  never reaches 0.5, so the panel vanished from the slice.  Parts thinner
+  than ``2 sheet_px + 1`` pixels grow to that thickness (`thicken_sheets`);
+  ``sheet_px = 0`` turns it off.
+* slices mended from their neighbours (``mend_px``, `mend_between`, run by
+  the pipeline once a whole stack is solid): where both neighbouring slices
+  filled a region at least ``2 mend_px + 1`` px wide and a slice did not
+  (its sparse ring stayed open), the slice gets it too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass
+class SolidifyResult:
+    mask: np.ndarray  # (R, R) bool, the recovered solid area
+    radius: int  # the closing radius used, pixels
+    tried: list[tuple]  # (r, components, dilated area, filled area) per radius tried
+
+
+def sq_edt(mask: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distance of every True pixel to the nearest False one (0 on
+    False), exact integers; pixels outside the image are not background.
+
+    The ``edt`` package (the ``[fast]`` extra) when installed, else SciPy's
+    distance transform squared and rounded (its float distances are square
+    roots of exact integers).  An image without a False pixel goes to SciPy
+    (``edt`` returns infinity there).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if _edt is not None and not mask.all():
+        return _edt.edtsq(mask, black_border=False, parallel=1)
+    d = ndimage.distance_transform_edt(mask)
+    return np.rint(d * d)
+
+
+def _load_edt():
+    try:
+        import edt
+    except ImportError:
+        return None
+    return edt
+
+
+_edt = _load_edt()
+_CROSS = ndimage.generate_binary_structure(2, 1)
+
+
+def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
+    """``{x : dist(x, mask) <= r}`` (``d2_out``: `sq_edt` of ``~mask``, if at hand)."""
+    if d2_out is not None:
+        return d2_out <= r * r
+    if r == 1:  # the disk x^2 + y^2 <= 1 is the 3x3 cross
+        return ndimage.binary_dilation(mask, structure=_CROSS)
+    return sq_edt(~mask) <= r * r
+
+
+def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
+    """``{x : dist(x, ~mask) > r}``; ``mask`` has background within ``r`` of its edge
+    pixels (padded) so that the image border plays no part."""
+    if r == 1:
+        return ndimage.binary_erosion(mask, structure=_CROSS)
+    return sq_edt(mask) > r * r
+
+
+def point_spacing_px(mask: np.ndarray) -> float:
+    """90th percentile nearest-neighbour distance between occupied pixels (pixels)."""
+    from scipy.spatial import cKDTree
+
+    ij = np.argwhere(mask)
+    if len(ij) < 2:
+        return 1.0
+    if len(ij) > 20000:  # dense image: a deterministic subsample is enough
+        ij_q = ij[:: len(ij) // 20000 + 1]
+    else:
+        ij_q = ij
+    d, _ = cKDTree(ij).query(ij_q, k=2)
+    return float(np.percentile(d[:, 1], 90))
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass."""
+    lab, n = ndimage.label(~mask)
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    outside = np.zeros(n + 1, bool)
+    outside[border] = True
+    outside[0] = False
+    return ~outside[lab]
+
+
+def _perimeter(mask: np.ndarray) -> int:
+    """4-connected boundary pixel count (cheap perimeter estimate)."""
+    inner = ndimage.binary_erosion(mask, structure=ndimage.generate_binary_structure(2, 1))
+    return int(mask.sum() - inner.sum())
+
+
+def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None, filled=None):
+    """erode(fill_holes(dilate(M, r)), r) on ``mask`` already padded by >= r + 1.
+
+    ``dist_out``: `sq_edt` of ``~mask`` (squared distances), if at hand;
+    ``filled``: ``fill_holes(dilate(M, r))``, if at hand.
+    Returns (solid, fill_gain_pixels).
+    """
+    if r == 0:
+        filled = fill_holes(mask)
+        return filled, int(filled.sum() - mask.sum())
+    dil = dilate_disk(mask, r, dist_out)
+    if filled is None:
+        filled = fill_holes(dil)
+    gain = int(filled.sum() - dil.sum())
+    return erode_disk(filled, r), gain
+
+
+class _Radii:
+    """The closing of one padded mask at each radius, each step computed once."""
+
+    def __init__(self, big: np.ndarray, dist_out: np.ndarray | None):
+        self.big, self.dist_out = big, dist_out
+        self._dil, self._filled, self._stats, self._solid = {}, {}, {}, {}
+
+    def dil(self, r: int) -> np.ndarray:
+        if r not in self._dil:
+            self._dil[r] = dilate_disk(self.big, r, self.dist_out)
+        return self._dil[r]
+
+    def filled(self, r: int) -> np.ndarray:
+        if r not in self._filled:
+            self._filled[r] = fill_holes(self.dil(r))
+        return self._filled[r]
+
+    def stats(self, r: int) -> tuple[int, int, int]:
+        """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
+        if r not in self._stats:
+            dil = self.dil(r)
+            _, ncomp = ndimage.label(dil)
+            self._stats[r] = (int(ncomp), int(dil.sum()), int(self.filled(r).sum()))
+        return self._stats[r]
+
+    def solid(self, r: int) -> np.ndarray:
+        """``close_fill(big, r)[0]``."""
+        if r not in self._solid:
+            self._solid[r] = close_fill(self.big, 0)[0] if r == 0 else erode_disk(self.filled(r), r)
+        return self._solid[r]
+
+
+def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, areas): 8-connected component labels of ``mask`` and the pixel
+    count of each label (``areas[0]``, the background, is set to 0)."""
+    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    areas = np.bincount(lab.ravel())
+    areas[0] = 0
+    return lab, areas
+
+
+def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
+    """Remove 8-connected components smaller than ``min_area`` pixels."""
+    if min_area <= 1 or not mask.any():
+        return mask
+    lab, sizes = component_areas(mask)
+    keep = sizes >= min_area
+    keep[0] = False
+    return keep[lab]
+
+
+def solidify(
+    mask: np.ndarray,
+    *,
+    radius: int | None = None,
+    radius_cap: int = 6,
+    fill_gain: float = 0.02,
+    patience: int = 3,
+    thin_factor: float = 3.0,
+    min_area_px: int = 3,
+    open_radius_cap: int = 24,
+    open_fill: float = 0.25,
+    chord_factor: float = 2.0,
+    sheet_px: int = 0,
+) -> SolidifyResult:
+    """Solid area of a dotted raster mask (see module docstring).
+
+    Parameters
+    ----------
+    mask : (R, R) bool
+    radius : int, optional
+        Fixed closing radius in pixels (overrides the adaptive choice).
+    radius_cap : int
+        Largest adaptive radius.
+    fill_gain, patience, thin_factor : float, int, float
+        Adaptive growth rule (module docstring).
+    min_area_px : int
+        Smallest component kept in the result.
+    open_radius_cap, open_fill : int, float
+        Open-band rescue (module docstring); adaptive radius only.
+    chord_factor : float
+        Scallop chords between boundary dots up to ``chord_factor * r``
+        long (`bridge_chords`); 0 turns them off.
+    sheet_px : int
+        Minimum half-thickness of a part, pixels (`thicken_sheets`); 0: off.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    R0, R1 = mask.shape
+    if not mask.any():
+        return SolidifyResult(mask.copy(), 0, [])
+    cap = radius if radius is not None else radius_cap
+    rescue = radius is None and open_radius_cap > cap
+    pad = (open_radius_cap if rescue else cap) + 1
+    big = np.pad(mask, pad)
+    dist_out = sq_edt(~big) if cap > 0 else None
+    radii = _Radii(big, dist_out)
+    tried = []
+    if radius is not None:
+        best = radius
+    else:
+        r = int(min(cap, max(1, np.ceil(point_spacing_px(mask) / 2.0))))
+        best = r
+        cur = radii.stats(r)
+        tried.append((r, *cur))
+        stable = 0
+        open_at: dict[int, bool] = {}
+
+        def still_open(rb: int) -> bool:
+            """The result at radius rb is a thin band that filling did not fill."""
+            if rb not in open_at:
+                _, dil_area, filled_area = radii.stats(rb)
+                solid = radii.solid(rb)
+                thick = 2.0 * solid.sum() / max(_perimeter(solid), 1)
+                unfilled = filled_area - dil_area < fill_gain * filled_area
+                open_at[rb] = unfilled and thick < thin_factor * (rb + 1)
+            return open_at[rb]
+
+        while r < cap:
+            nxt = radii.stats(r + 1)
+            tried.append((r + 1, *nxt))
+            merged = nxt[0] < cur[0]
+            jump = (nxt[2] - cur[2]) - (nxt[1] - cur[1]) > fill_gain * nxt[2]
+            if merged or jump:
+                best, stable = r + 1, 0
+            else:
+                stable += 1
+            cur, r = nxt, r + 1
+            if stable >= patience and not still_open(best):
+                break
+        if rescue and all(t[3] - t[2] <= fill_gain * t[3] for t in tried):
+            # nothing ever filled: an open band, or a ring with gaps > 2 * cap
+            for rr in range(r + 1, open_radius_cap + 1):
+                nxt = radii.stats(rr)
+                tried.append((rr, *nxt))
+                if nxt[2] - nxt[1] >= open_fill * nxt[2]:
+                    best = rr
+                    break
+    solid = radii.solid(best)
+    if rescue and best < open_radius_cap:
+        solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
+    solid = bridge_chords(solid, big, best, chord_factor)
+    solid = drop_small(solid[pad : pad + R0, pad : pad + R1], min_area_px)
+    solid = thicken_sheets(solid, sheet_px)
+    return SolidifyResult(solid, best, tried)
+
+
+def _opening(big: np.ndarray, w: int) -> np.ndarray:
+    """Opening of ``big`` by the disk of radius ``w`` (erode, then dilate, as EDT
+    thresholds); ``big`` is padded by at least ``w + 1`` background pixels."""
+    core = erode_disk(big, w)
+    if not core.any():
+        return np.zeros_like(big)
+    return dilate_disk(core, w)
+
+
+def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> np.ndarray | None:
+    """``cur`` with what both neighbouring slices filled and it did not; None if unchanged.
+
+    A sparse slab whose dotted ring has a gap the closing could not bridge
+    leaves a slice empty where the slices on both sides are solid, and that
+    one slice cuts a crack right through the solid (seen on the bathtub at
+    10k points: two cracks across a closed box).  The region
+    ``prev & nxt & ~cur``, opened by the disk of radius ``w`` (so slivers
+    narrower than ``2 w + 1`` px, where neighbouring outlines differ by a
+    pixel or two, are left alone), is added to ``cur``.  A true gap between
+    two solids that lies within one slice and is empty there is filled too:
+    it is thinner than two slice spacings, which the slabs (each
+    ``2 gamma`` spacings thick) cannot resolve anyway.
+    """
+    if w <= 0:
+        return None
+    add = prev & nxt & ~cur
+    rows, cols = np.flatnonzero(add.any(axis=1)), np.flatnonzero(add.any(axis=0))
+    if len(rows) == 0:
+        return None
+    # the opening on the bounding box of the candidates only (slivers are common)
+    sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    opened = _opening(np.pad(add[sl], w + 1), w)
+    if not opened.any():
+        return None
+    out = cur.copy()
+    out[sl] |= opened[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+    return out
+
+
+def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
+    """Grow the parts of ``solid`` thinner than ``2 w + 1`` pixels to that thickness.
+
+    thin = solid minus its opening by the disk of radius ``w``; the result is
+    ``solid | dilate(thin, D_w)``.  Parts an opening keeps are unchanged.
+    """
+    if w <= 0 or not solid.any():
+        return solid
+    big = np.pad(solid, w + 1)
+    thin = big & ~_opening(big, w)
+    if not thin.any():
+        return solid
+    out = big | dilate_disk(thin, w)
+    return out[w + 1 : w + 1 + solid.shape[0], w + 1 : w + 1 + solid.shape[1]]
+
+
+def rescue_open_parts(
+    solid: np.ndarray,
+    mask: np.ndarray,
+    r: int,
+    open_radius_cap: int,
+    thin_factor: float = 3.0,
+    open_fill: float = 0.25,
+) -> np.ndarray:
+    """Close the open rings of an image whose other parts already filled.
+
+    The components of ``solid`` (the closing at radius ``r``) that are thin
+    bands (mean thickness ``2 A / P`` below ``thin_factor * (r + 1)``) are
+    pieces of open curves: a ring with gaps wider than ``2 r`` falls apart
+    into such pieces, and so does a genuinely open section.  Their dots,
+    without the parts that filled, are closed at growing radii up to
+    ``open_radius_cap``; at the first radius at which filling adds at least
+    ``open_fill`` of the filled area (a ring closed) the result is added to
+    ``solid``.  If none does, ``solid`` is returned as it was.
+
+    Seen on the bunny at 100k points: the adaptive radius stays at 1-2 px, a
+    small ring beside the head fills, so the whole-image rescue (which needs
+    nothing to have filled) never ran, and the head's ring, open where the
+    scan has a hole, left surfaces inside the solid.  ``mask`` is padded by
+    at least ``open_radius_cap + 1``.
+    """
+    lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return solid
+    thin = np.zeros(n + 1, bool)
+    for c, sl in enumerate(ndimage.find_objects(lab), start=1):
+        comp = lab[sl] == c
+        thick = 2.0 * comp.sum() / max(_perimeter(np.pad(comp, 1)), 1)
+        thin[c] = thick < thin_factor * (r + 1)
+    if not thin.any():
+        return solid
+    dots = mask & thin[lab]
+    dist = sq_edt(~dots)
+    for rr in range(r + 1, open_radius_cap + 1):
+        dil = dist <= rr * rr
+        filled = fill_holes(dil)
+        area = int(filled.sum())
+        if area - int(dil.sum()) >= open_fill * area:
+            return solid | erode_disk(filled, rr)
+    return solid
+
+
+def bridge_chords(
+    solid: np.ndarray, mask: np.ndarray, r: int, factor: float = 2.0, min_sag: float = 1.0
+) -> np.ndarray:
+    """Fill the scallops a radius-``r`` closing leaves between boundary dots.
+
+    The closing's boundary is the path of a disk of radius ``r`` rolled
+    around the dots from outside: it touches them and sags into every gap of
+    length ``L`` between two of them by ``r - sqrt(r^2 - L^2 / 4)`` (up to
+    ``r`` at ``L = 2 r``: 5 px deep where a sparse slice needs ``r = 5``).
+    The surface the dots were sampled from runs straight from one to the
+    next, not along the disk.  So draw the chord between two boundary dots
+    (dots of ``mask`` within 1.5 px of the solid's edge) when
+
+    * they are at most ``factor * r`` apart (``factor <= 2``: no disk of
+      radius ``r`` passes between them, the closing joined them already);
+    * they are Gabriel neighbours: no other dot lies in the circle that has
+      the chord as its diameter, so chords join neighbours along the
+      boundary and never cut across a run of dots on a curve;
+    * the chord's midpoint is outside the solid, the solid lies on one side
+      of it within the sag depth plus 1.5 px (a scallop), and the sag is at
+      least ``min_sag`` pixels (shallower scallops are left: under noise the
+      boundary dots are the outermost of a thick band, and chords between
+      them would push the edge to the band's outer envelope); a chord with
+      outside on both sides spans a gap between two parts the closing kept
+      apart, and is drawn only when one of its ends is a speck smaller than
+      ``pi r^2`` (a thin leg or rod seen as a few dots, which the chords
+      hold together so that it is not dropped as stray points).
+
+    Then fill what the chords enclose.  ``factor = 0`` returns ``solid``.
+    """
+    from scipy.spatial import cKDTree
+
+    if factor <= 0 or r < 1:
+        return solid
+    # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
+    edge = solid & ~ndimage.binary_erosion(solid, structure=np.ones((3, 3), bool))
+    dots = np.argwhere(mask & edge)
+    if len(dots) < 2:
+        return solid
+    pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
+    if len(pairs) == 0:
+        return solid
+    pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
+    mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
+    dist, _ = cKDTree(np.argwhere(mask)).query(mid, k=1)
+    keep = dist >= half - 1e-9  # Gabriel: the two ends are the nearest dots to the midpoint
+    mi = np.rint(mid).astype(np.int64)
+    keep &= ~solid[mi[:, 0], mi[:, 1]]
+    d = pb - pa
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
+    sag = r - np.sqrt(np.maximum(r * r - half * half, 0.0))
+    depth = sag + 1.5
+    side = np.zeros(len(pairs), bool)
+    for sign in (1.0, -1.0):
+        pr = np.rint(mid + sign * depth[:, None] * nrm).astype(np.int64)
+        ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
+        ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
+        side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
+    lab, area = component_areas(solid)
+    ia, ib = dots[pairs[:, 0]], dots[pairs[:, 1]]
+    speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
+    keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
+    if not keep.any():
+        return solid
+    a, b = pa[keep], pb[keep]
+    steps = np.ceil(np.abs(b - a).max(axis=1) * 2).astype(np.int64) + 1
+    idx = np.repeat(np.arange(len(a)), steps)
+    t = (np.arange(idx.size) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(
+        steps - 1, steps
+    )
+    pts = np.rint(a[idx] + t[:, None] * (b[idx] - a[idx])).astype(np.int64)
+    out = solid.copy()
+    out[pts[:, 0], pts[:, 1]] = True
+    return fill_holes(out)
