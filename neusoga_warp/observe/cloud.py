@@ -76,14 +76,18 @@ class ImageResult:
     ``thin``: for a slice observed with ``delta_px = 0`` (auto), the solid's
     area and the part of it thinner than the auto delta could keep
     (`fit.thin_area`), pixels; else None.
+    ``mended``, ``mend_s``: for a slice traced by `mend_slice`, whether its
+    neighbours mended it and the seconds that took.
     """
 
-    sheet: Sheet
+    sheet: Sheet | None
     radius: int
     solidify_s: float
     trace_s: float
     solid: tuple | None = None
     thin: tuple[int, int] | None = None
+    mended: bool = False
+    mend_s: float = 0.0
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -178,11 +182,16 @@ def quantize_rings(rings: list[np.ndarray], raster: int) -> list[np.ndarray]:
     return out
 
 
-def observe_image(task: ImageTask) -> ImageResult:
-    """One image -> oriented rings (SPEC 6.4, 6.5).  Pure: the pool runs it in workers."""
+def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
+    """One image -> oriented rings (SPEC 6.4, 6.5).  Pure: the pool runs it in workers.
+
+    ``trace=False`` (a slice that `mend_slice` traces once its neighbours are
+    solid): solidify only; the result's ``sheet`` is None and ``solid`` holds
+    the solid area whatever ``keep_mask`` says.
+    """
     params = task.params
     if task.crop is None:
-        return ImageResult(Sheet([]), 0, 0.0, 0.0)
+        return ImageResult(Sheet([]) if trace else None, 0, 0.0, 0.0)
     t0 = time.perf_counter()
     sol = solidify(
         task.crop,
@@ -193,16 +202,59 @@ def observe_image(task: ImageTask) -> ImageResult:
         sheet_px=params.sheet_px,
     )
     t1 = time.perf_counter()
-    rings = trace_rings(sol.mask, task.offset, params, task.points)
+    rings = trace_rings(sol.mask, task.offset, params, task.points) if trace else None
     t2 = time.perf_counter()
     # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
-    solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if task.keep_mask else None
+    keep = task.keep_mask or not trace
+    solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if keep else None
     thin = None
     if params.delta_px == 0 and task.points is not None and task.points.shape[1] == 3:
         from .fit import thin_area
 
         thin = thin_area(sol.mask)
-    return ImageResult(Sheet(rings), sol.radius, t1 - t0, t2 - t1, solid, thin)
+    sheet = Sheet(rings) if trace else None
+    return ImageResult(sheet, sol.radius, t1 - t0, t2 - t1, solid, thin)
+
+
+def _unpack(solid, R: int) -> np.ndarray | None:
+    """The full (R, R) mask of a bit-packed solid crop (None stays None)."""
+    if solid is None:
+        return None
+    bits, (h, w), (i0, j0) = solid
+    m = np.zeros((R, R), bool)
+    m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
+    return m
+
+
+def mend_slice(task: ImageTask, prev, cur, nxt) -> tuple[Sheet, bool, float, float]:
+    """A slice's sheet once its neighbours are solid: (sheet, mended, mend s, trace s).
+
+    ``prev``, ``cur``, ``nxt``: bit-packed solid crops (`ImageResult.solid`)
+    of the slice before, this one and the one after, as observed (None:
+    empty, or no such slice).  With both neighbours present the slice is
+    mended from them (`mend_between`, ``params.mend_px``); the rings are
+    traced from the mended solid, else from the slice's own.
+    """
+    params = task.params
+    t0 = time.perf_counter()
+    new = None
+    if params.mend_px > 0 and prev is not None and nxt is not None:
+        R = params.raster
+        here = _unpack(cur, R) if cur is not None else np.zeros((R, R), bool)
+        new = mend_between(_unpack(prev, R), here, _unpack(nxt, R), params.mend_px)
+    t1 = time.perf_counter()
+    if new is not None:
+        box = crop_box(new, params)
+        rings = trace_rings(
+            new[box[0] : box[1], box[2] : box[3]], (box[0], box[2]), params, task.points
+        )
+    elif cur is None:
+        rings = []
+    else:
+        bits, (h, w), off = cur
+        mask = np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
+        rings = trace_rings(mask, off, params, task.points)
+    return Sheet(rings), new is not None, t1 - t0, time.perf_counter() - t1
 
 
 def default_workers() -> int:
@@ -225,8 +277,28 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _pool(workers: int):
-    """A process pool (fork where the platform has it: the workers start in ms), or None."""
+_TASKS: list | None = None  # a pool worker's tasks, inherited by fork (`_worker_init`)
+
+
+def _worker_init(parent: int, tasks: list) -> None:
+    from .. import lifecycle
+
+    lifecycle.worker_init(parent)
+    global _TASKS
+    _TASKS = tasks
+
+
+def _solidify_task(i: int, trace: bool) -> ImageResult:
+    return observe_image(_TASKS[i], trace)
+
+
+def _mend_task(i: int, prev, cur, nxt):
+    return mend_slice(_TASKS[i], prev, cur, nxt)
+
+
+def _pool(workers: int, tasks: list):
+    """A process pool (fork where the platform has it: the workers start in ms and
+    inherit ``tasks``, nothing of them is pickled), or None."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -240,22 +312,56 @@ def _pool(workers: int):
     pool = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=mp.get_context("fork"),
-        initializer=lifecycle.worker_init,
-        initargs=(os.getpid(),),
+        initializer=_worker_init,
+        initargs=(os.getpid(), tasks),
     )
     lifecycle.register_pool(pool)
     return pool
 
 
-def run_images(tasks: list[ImageTask], workers: int, progress: Progress):
-    """`observe_image` over tasks, in order; a process pool when workers > 1."""
-    pool = _pool(workers) if workers > 1 and len(tasks) > 1 else None
+def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=()):
+    """The final `ImageResult` of every task, in order; a process pool when workers > 1.
+
+    ``groups``: ``(start, count)`` of each slice stack in ``tasks``.  Those
+    slices are solidified first and traced by `mend_slice` once they and
+    their neighbours are solid (mended from them on the way), so no slice is
+    traced twice; the result's ``sheet`` is the final one, ``trace_s`` the
+    tracing, and ``mended`` / ``mend_s`` are set.  The other tasks are
+    observed in one step (`observe_image`).  Work is handed out largest crop
+    first, one task at a time, so both workers stay busy to the end; the
+    results do not depend on the order or the number of workers.
+    """
+    n = len(tasks)
+    group_of = np.full(n, -1)
+    for g, (start, count) in enumerate(groups):
+        group_of[start : start + count] = g
+    results: list = [None] * n
+
+    def neighbours(j):
+        """Indices of j's slice and its two neighbours in its stack (None outside)."""
+        g = group_of[j]
+        return [k if 0 <= k < n and group_of[k] == g else None for k in (j - 1, j, j + 1)]
+
+    def finish(j, res):
+        sheet, mended, mend_s, trace_s = res
+        r = results[j]
+        r.sheet, r.mended, r.mend_s, r.trace_s = sheet, mended, mend_s, trace_s
+        progress.update()
+
+    def mend_args(j):
+        return [results[k].solid if k is not None else None for k in neighbours(j)]
+
+    pool = _pool(workers, tasks) if workers > 1 and n > 1 else None
     if pool is None:
-        for t in tasks:
-            yield observe_image(t)
-            progress.update()
-        return
+        for j, t in enumerate(tasks):
+            results[j] = observe_image(t, trace=group_of[j] < 0)
+            if group_of[j] < 0:
+                progress.update()
+        for j in np.flatnonzero(group_of >= 0):
+            finish(j, mend_slice(tasks[j], *mend_args(j)))
+        return results
     import warnings
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     with pool, warnings.catch_warnings():
         # Python >= 3.12 warns when forking a process that has threads (a Warp
@@ -264,11 +370,32 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress):
         warnings.filterwarnings(
             "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
         )
-        # chunks of a few tasks: fewer round trips, still balanced over the workers
-        chunk = max(1, len(tasks) // (8 * workers))
-        for res in pool.map(observe_image, tasks, chunksize=chunk):
-            yield res
-            progress.update()
+        size = [t.crop.size if t.crop is not None else 0 for t in tasks]
+        pending = {}
+        for j in sorted(range(n), key=lambda k: (-size[k], k)):
+            pending[pool.submit(_solidify_task, j, bool(group_of[j] < 0))] = ("solid", j)
+        solid_done = np.zeros(n, bool)
+        submitted = np.zeros(n, bool)
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                kind, j = pending.pop(fut)
+                res = fut.result()
+                if kind == "mend":
+                    finish(j, res)
+                    continue
+                results[j] = res
+                solid_done[j] = True
+                if group_of[j] < 0:
+                    progress.update()
+                    continue
+                for k in neighbours(j):
+                    if k is None or submitted[k]:
+                        continue
+                    if all(m is None or solid_done[m] for m in neighbours(k)):
+                        submitted[k] = True
+                        pending[pool.submit(_mend_task, k, *mend_args(k))] = ("mend", k)
+    return results
 
 
 def observe_cloud(
@@ -336,7 +463,6 @@ def observe_cloud(
     # slices: one sort per axis, slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
     fit = params.fit == "points"
-    slab_pts = [[], [], []]  # per axis and slice: (m, 3) float32 (u, v, w - alpha) or None
     for a in range(3):
         with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
             lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
@@ -358,7 +484,6 @@ def observe_cloud(
                 if fit and i1 > i0:
                     sp = qs[f0[k] : f1[k]].astype(np.float32)
                     sp[:, 2] = qs[f0[k] : f1[k], 2] - alpha
-                slab_pts[a].append(sp)
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))
                 else:
@@ -367,16 +492,25 @@ def observe_cloud(
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
     progress.total = len(tasks)
+    # slices are traced once mended from their neighbours (`mend_slice`, in the pool)
+    groups = []
+    if keep:
+        start = 3
+        for lay in layouts:
+            groups.append((start, len(lay.positions)))
+            start += len(lay.positions)
     t0 = time.perf_counter()
-    results = list(run_images(tasks, workers, progress))
+    results = run_images(tasks, workers, progress, groups)
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:
         for r, st in zip(results, stage_of, strict=True):
             timings.add_worker(f"{st}: solidify", r.solidify_s)
             timings.add_worker(f"{st}: trace+simplify", r.trace_s)
+            if st.startswith("slices") and keep:
+                timings.add_worker(f"{st}: mend", r.mend_s)
         timings.workers = workers
-        timings.add("solidify+trace (pool)", wall)
+        timings.add("solidify+trace+mend (pool)", wall)
     views = [r.sheet for r in results[:3]]
     view_r = [r.radius for r in results[:3]]
     stacks, radii, n_mended = [], [], []
@@ -387,11 +521,7 @@ def observe_cloud(
         k += K
         sheets = [r.sheet for r in part]
         if keep:
-            with stage(timings, f"slices {AXIS_NAMES[lay.axis]}: mend"):
-                mended = mend_stack([r.solid for r in part], params, slab_pts[lay.axis])
-            for i, sh in mended.items():
-                sheets[i] = sh
-            n_mended.append(len(mended))
+            n_mended.append(sum(r.mended for r in part))
         stacks.append(
             Stack(
                 axis=lay.axis,
@@ -447,32 +577,19 @@ def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[in
     solid area, or None for an empty slice.  Each slice is compared with its
     two neighbours as observed (a mended slice does not mend the next).
     ``pts``: per slice the points its rings are fitted to (`trace_rings`), or None.
+    (The pipeline does this inside the pool, `mend_slice`, tracing each slice once.)
     """
-    R = params.raster
-
-    def full(k):
-        if k < 0 or k >= len(solids) or solids[k] is None:
-            return None
-        bits, (h, w), (i0, j0) = solids[k]
-        m = np.zeros((R, R), bool)
-        m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
-        return m
-
     out = {}
-    prev, cur = None, full(0)
-    for i in range(len(solids)):
-        nxt = full(i + 1)
-        if prev is not None and nxt is not None:
-            here = cur if cur is not None else np.zeros((R, R), bool)
-            new = mend_between(prev, here, nxt, params.mend_px)
-            if new is not None:
-                box = crop_box(new, params)
-                rings = trace_rings(
-                    new[box[0] : box[1], box[2] : box[3]],
-                    (box[0], box[2]),
-                    params,
-                    pts[i] if pts else None,
-                )
-                out[i] = Sheet(rings)
-        prev, cur = cur, nxt
+    for i in range(1, len(solids) - 1):
+        if solids[i - 1] is None or solids[i + 1] is None:
+            continue
+        R = params.raster
+        cur = _unpack(solids[i], R) if solids[i] is not None else np.zeros((R, R), bool)
+        if (
+            mend_between(_unpack(solids[i - 1], R), cur, _unpack(solids[i + 1], R), params.mend_px)
+            is None
+        ):
+            continue
+        task = ImageTask(None, (0, 0), params, True, pts[i] if pts else None)
+        out[i] = mend_slice(task, solids[i - 1], solids[i], solids[i + 1])[0]
     return out
