@@ -79,6 +79,26 @@ def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
     return pts
 
 
+def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
+    """``trimesh.sample.sample_surface(mesh, count, seed=seed)[0]``, bit for bit, without
+    trimesh's cached per-face arrays (cross products of every face computed once, no
+    hashing of the mesh, edge vectors only of the faces drawn): a third of its time."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    o = v[f[:, 0]]
+    cross = np.cross(v[f[:, 1]] - o, v[f[:, 2]] - o)
+    weight_cum = np.cumsum(np.sqrt((cross**2).sum(axis=1)) / 2.0)
+    random = np.random.default_rng(seed).random
+    face = np.searchsorted(weight_cum, random(count) * weight_cum[-1])
+    fo = o[face]
+    vec = v[f[face, 1:]] - np.tile(fo, (1, 2)).reshape((-1, 2, 3))
+    lengths = random((len(vec), 2, 1))
+    flip = lengths.sum(axis=1).reshape(-1) > 1.0
+    lengths[flip] -= 1.0
+    lengths = np.abs(lengths)
+    return (vec * lengths).sum(axis=1) + fo
+
+
 def fit_to_points(
     mesh,
     points,
@@ -93,12 +113,14 @@ def fit_to_points(
     (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
     from scipy.spatial import cKDTree
 
-    from .metrics import sample_with_normals
-
     pts = score_points(points, max_points)
-    surf, _ = sample_with_normals(mesh, samples, seed=seed)
-    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(surf, workers=-1)
-    d_ps, _ = cKDTree(surf).query(pts, workers=-1)
+    surf = surface_samples(mesh, samples, seed=seed)
+    # only d <= tol matters: searches stop beyond it (a miss comes back as inf)
+    ub = float(np.nextafter(tol, np.inf))
+    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(
+        surf, workers=-1, distance_upper_bound=ub
+    )
+    d_ps, _ = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
     p = float((d_sp <= tol).mean())
     r = float((d_ps <= tol).mean())
     f = 2 * p * r / (p + r) if p + r > 0 else 0.0

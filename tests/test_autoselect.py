@@ -17,6 +17,7 @@ from neusoga_warp.autoselect import (
     fit_to_points,
     score_tolerance,
     select_grid,
+    surface_samples,
 )
 from neusoga_warp.backends import get_backend
 from neusoga_warp.errors import NeusogaError
@@ -72,6 +73,32 @@ def test_fit_to_points_tells_the_right_surface():
     assert on["precision"] > 0.98 and on["recall"] > 0.98 and on["fscore"] > 0.98
     off = fit_to_points(mesh, sphere_points(5000, 0.6), tol=0.03)
     assert off["fscore"] < 0.01
+
+
+def test_surface_samples_are_trimeshs():
+    """The sampler of the scores draws trimesh's ``sample_surface`` samples bit for bit
+    (so the choice is what it was with trimesh's), on meshes of uneven face areas."""
+    import trimesh
+
+    for k, mesh in enumerate(
+        [trimesh.creation.icosphere(subdivisions=3), trimesh.creation.box((1, 2, 0.1))]
+    ):
+        mesh = trimesh.Trimesh(mesh.vertices * [1.0, 0.3, 2.0], mesh.faces, process=False)
+        for seed in (0, 3):
+            want = trimesh.sample.sample_surface(mesh, 5000 + k, seed=seed)[0]
+            np.testing.assert_array_equal(surface_samples(mesh, 5000 + k, seed=seed), want)
+
+
+def test_fit_to_points_counts_a_point_exactly_at_tol():
+    """The searches stop at ``tol`` (distance_upper_bound) yet a distance equal to it
+    still counts, as ``d <= tol`` did with the full search."""
+    import trimesh
+
+    mesh = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+    # 0.5 above one of the surface samples (z = 0): its distance is exactly 0.5
+    pts = surface_samples(mesh, 2000, seed=0)[:1] + [0.0, 0.0, 0.5]
+    assert fit_to_points(mesh, pts, tol=0.5, samples=2000)["recall"] == 1.0
+    assert fit_to_points(mesh, pts, tol=0.4999, samples=2000)["recall"] == 0.0
 
 
 @pytest.mark.parametrize("truth", CANDIDATES)

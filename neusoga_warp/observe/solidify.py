@@ -466,11 +466,13 @@ def rescue_open_parts(
     lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
     if n == 0:
         return solid
-    thin = np.zeros(n + 1, bool)
-    for c, sl in enumerate(ndimage.find_objects(lab), start=1):
-        comp = lab[sl] == c
-        thick = 2.0 * comp.sum() / max(_perimeter(np.pad(comp, 1)), 1)
-        thin[c] = thick < thin_factor * (r + 1)
+    # per component: area and 4-connected boundary pixels (`_perimeter` of each
+    # component alone: a 4-neighbour in the solid is in the same 8-component)
+    edge = solid & ~ndimage.binary_erosion(solid, structure=_CROSS)
+    area = np.bincount(lab.ravel(), minlength=n + 1)
+    perim = np.bincount(lab[edge], minlength=n + 1)
+    thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
+    thin[0] = False
     if not thin.any():
         return solid
     dots = mask & thin[lab]
@@ -478,19 +480,22 @@ def rescue_open_parts(
     if box is None:
         return solid
     # on the dots' occupied box padded by the largest radius + 1 (what closes
-    # stays inside the box; see `_Radii`)
+    # stays inside the box; see `_Radii`), each radius on the window that pads
+    # the box by rr + 1 only
     p = open_radius_cap + 1
     dist = sq_edt(~np.pad(dots[box], p))
+    H, W = dist.shape
     for rr in range(r + 1, open_radius_cap + 1):
-        dil = dist <= rr * rr
+        o, q = open_radius_cap - rr, rr + 1
+        dil = dist[o : H - o, o : W - o] <= rr * rr
         lab_bg, n_bg = ndimage.label(~dil)
         if n_bg <= 1:  # no hole: filling adds nothing
             continue
         filled = lab_bg != lab_bg[0, 0]
-        area = int(filled.sum())
-        if area - int(dil.sum()) >= open_fill * area:
+        filled_area = int(filled.sum())
+        if filled_area - int(dil.sum()) >= open_fill * filled_area:
             out = solid.copy()
-            out[box] |= erode_disk(filled, rr)[p:-p, p:-p]
+            out[box] |= erode_disk(filled, rr)[q:-q, q:-q]
             return out
     return solid
 
