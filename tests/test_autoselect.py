@@ -96,7 +96,7 @@ def test_fit_to_points_counts_a_point_exactly_at_tol():
 
     mesh = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
     # 0.5 above one of the surface samples (z = 0): its distance is exactly 0.5
-    pts = surface_samples(mesh, 2000, seed=0)[:1] + [0.0, 0.0, 0.5]
+    pts = surface_samples(mesh, 2000, seed=0)[:1] + np.array([0.0, 0.0, 0.5])
     assert fit_to_points(mesh, pts, tol=0.5, samples=2000)["recall"] == 1.0
     assert fit_to_points(mesh, pts, tol=0.4999, samples=2000)["recall"] == 0.0
 
