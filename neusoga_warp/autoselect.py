@@ -176,32 +176,56 @@ def choose_consensus(
     widens the tolerance with it, so the surface is not faulted for the gaps
     the stride made.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from scipy.spatial import cKDTree
 
-    from .mesh import mesh_from_field
+    from .mesh import mesh_from_field, resolve_method
 
     points = score_points(points, max_points)
     tree = cKDTree(points)  # shared by the tolerance and every candidate's score
     tol = score_tolerance(model, points, tol_frac, tree=tree)
-    scores, fields, meshes = {}, {}, {}
-    for mode in candidates:
-        field = evaluate(mode)
-        fields[mode] = field
+    kw = dict(mesh_kw or {})
+
+    def mesh_and_score(field):
         try:
             mesh = mesh_from_field(
-                field, grid, model.center, model.scale, rotation=model.rotation, **(mesh_kw or {})
+                field, grid, model.center, model.scale, rotation=model.rotation, **kw
             )
         except NeusogaError:
             mesh = None
         if mesh is not None and len(mesh.faces) == 0:
             mesh = None
-        meshes[mode] = mesh
         if mesh is None:
-            scores[mode] = {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
-        else:
-            scores[mode] = fit_to_points(
-                mesh, points, tol, tree=tree, samples=samples, max_points=max_points
-            )
+            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+        score = fit_to_points(mesh, points, tol, tree=tree, samples=samples, max_points=max_points)
+        return mesh, score
+
+    # each candidate is meshed and scored in a thread while the next one's field is
+    # evaluated (here, in this thread): VTK, NumPy and the k-d tree release the GIL.
+    # Warp's marching cubes (a CUDA device) stays in this thread.
+    threaded = resolve_method(kw.get("method", "auto"), kw.get("device")) != "warp"
+    fields, jobs = {}, {}
+    with ThreadPoolExecutor(max_workers=len(candidates) if threaded else 1) as ex:
+        for mode in candidates:
+            fields[mode] = evaluate(mode)
+            if threaded:
+                jobs[mode] = ex.submit(mesh_and_score, fields[mode])
+            else:
+                jobs[mode] = _Done(mesh_and_score(fields[mode]))
+        done = {mode: jobs[mode].result() for mode in candidates}
+    meshes = {mode: done[mode][0] for mode in candidates}
+    scores = {mode: done[mode][1] for mode in candidates}
     top = max(scores[m]["fscore"] for m in candidates)
     best = next(m for m in candidates if scores[m]["fscore"] >= top - TIE_F)
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
+
+
+class _Done:
+    """A finished result with a future's ``result()``."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
