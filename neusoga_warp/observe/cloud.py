@@ -360,8 +360,8 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
         for j in np.flatnonzero(group_of >= 0):
             finish(j, mend_slice(tasks[j], *mend_args(j)))
         return results
+    import queue
     import warnings
-    from concurrent.futures import FIRST_COMPLETED, wait
 
     with pool, warnings.catch_warnings():
         # Python >= 3.12 warns when forking a process that has threads (a Warp
@@ -370,31 +370,36 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
         warnings.filterwarnings(
             "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
         )
+        finished: queue.SimpleQueue = queue.SimpleQueue()
+
+        def submit(kind, j, fn, *args):
+            fut = pool.submit(fn, j, *args)
+            fut.add_done_callback(lambda f: finished.put((kind, j, f)))
+
         size = [t.crop.size if t.crop is not None else 0 for t in tasks]
-        pending = {}
         for j in sorted(range(n), key=lambda k: (-size[k], k)):
-            pending[pool.submit(_solidify_task, j, bool(group_of[j] < 0))] = ("solid", j)
+            submit("solid", j, _solidify_task, bool(group_of[j] < 0))
         solid_done = np.zeros(n, bool)
         submitted = np.zeros(n, bool)
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                kind, j = pending.pop(fut)
-                res = fut.result()
-                if kind == "mend":
-                    finish(j, res)
+        left = n + int((group_of >= 0).sum())  # solidify tasks + mend tasks
+        while left:
+            kind, j, fut = finished.get()
+            left -= 1
+            res = fut.result()
+            if kind == "mend":
+                finish(j, res)
+                continue
+            results[j] = res
+            solid_done[j] = True
+            if group_of[j] < 0:
+                progress.update()
+                continue
+            for k in neighbours(j):
+                if k is None or submitted[k]:
                     continue
-                results[j] = res
-                solid_done[j] = True
-                if group_of[j] < 0:
-                    progress.update()
-                    continue
-                for k in neighbours(j):
-                    if k is None or submitted[k]:
-                        continue
-                    if all(m is None or solid_done[m] for m in neighbours(k)):
-                        submitted[k] = True
-                        pending[pool.submit(_mend_task, k, *mend_args(k))] = ("mend", k)
+                if all(m is None or solid_done[m] for m in neighbours(k)):
+                    submitted[k] = True
+                    submit("mend", k, _mend_task, *mend_args(k))
     return results
 
 
