@@ -211,19 +211,20 @@ _CHUNK = 1 << 20
 def principal_extents(p: np.ndarray) -> np.ndarray:
     """(3,) extents (max - min) of ``p`` along its principal axes, largest first.
 
-    The axes are the eigenvectors of the covariance; computed in chunks of
-    `_CHUNK` points so a 10^7-point cloud needs no centred copy.
+    The axes are the eigenvectors of the covariance of at most `_CHUNK`
+    points (an even stride through a larger cloud: a flat cloud's stride is
+    just as flat, and a point off its plane still counts in the extents); the
+    extents project every point, in chunks of `_CHUNK`, uncentred (the offset
+    cancels in max - min, and rounding a projection is no worse than rounding
+    a centred copy: ~1e-16 of the distance from the origin either way).
     """
-    mean = p.mean(axis=0)
-    cov = np.zeros((3, 3))
-    for i in range(0, len(p), _CHUNK):
-        c = p[i : i + _CHUNK] - mean
-        cov += c.T @ c
-    _, vecs = np.linalg.eigh(cov)
+    s = p[:: -(-len(p) // _CHUNK)] if len(p) > _CHUNK else p
+    c = s - s.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for i in range(0, len(p), _CHUNK):
-        proj = (p[i : i + _CHUNK] - mean) @ vecs
-        lo, hi = np.minimum(lo, proj.min(axis=0)), np.maximum(hi, proj.max(axis=0))
+        proj = vecs.T @ p[i : i + _CHUNK].T  # (3, m): contiguous rows reduce fast
+        lo, hi = np.minimum(lo, proj.min(axis=1)), np.maximum(hi, proj.max(axis=1))
     return np.sort(hi - lo)[::-1]
 
 
@@ -244,12 +245,12 @@ def validate_points(points, source: str = "point cloud") -> np.ndarray:
         raise NeusogaError(f"{source}: expected an (n, 3) array of points, got shape {p.shape}")
     if len(p) == 0:
         raise NeusogaError(f"{source}: the point cloud is empty")
-    bad = ~np.all(np.isfinite(p), axis=1)
-    if bad.any():
+    if not np.isfinite(p).all():
+        bad = ~np.all(np.isfinite(p), axis=1)
         raise NeusogaError(f"{source}: {int(bad.sum())} of {len(p)} points contain NaN or infinity")
     if len(p) < 4:
         raise NeusogaError(f"{source}: needs at least 4 points, got {len(p)}")
-    ext = p.max(axis=0) - p.min(axis=0)
+    ext = np.array([p[:, k].max() - p[:, k].min() for k in range(3)])  # column by column: faster
     if ext.max() == 0:
         raise NeusogaError(f"{source}: all {len(p)} points are the same point")
     pext = principal_extents(p)

@@ -66,3 +66,34 @@ def test_same_input_same_model_bit_for_bit(shared_data):
     a = json.dumps(build_model(pts, params).to_dict())
     b = json.dumps(build_model(pts.copy(), params).to_dict())
     assert a == b
+
+
+def _extents_centred(p):
+    """`principal_extents` as it was: full covariance, centred projections."""
+    mean = p.mean(axis=0)
+    c = p - mean
+    _, vecs = np.linalg.eigh(c.T @ c)
+    proj = c @ vecs
+    return np.sort(proj.max(axis=0) - proj.min(axis=0))[::-1]
+
+
+def test_principal_extents_of_a_large_cloud():
+    """Above one chunk (2^20 points) the axes come from an even stride: the extents
+    of the full centred computation to sampling accuracy (the stride's axes turn by
+    ~1e-4 rad: 0.1% of each extent here), a tilted plane at a 5e6 offset is still
+    flat, and one point off it still counts."""
+    from neusoga_warp.io import _CHUNK, principal_extents, validate_points
+
+    rng = np.random.default_rng(21)
+    n = _CHUNK + 12345
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    solid = (rng.uniform(-1, 1, (n, 3)) * [1.0, 0.5, 1e-3]) @ q + 5e6
+    np.testing.assert_allclose(principal_extents(solid), _extents_centred(solid), rtol=2e-3)
+    validate_points(solid)  # a 1e-3 thin plate is a solid
+    plane = (rng.uniform(-1, 1, (n, 3)) * [1.0, 0.5, 0.0]) @ q + 5e6
+    with pytest.raises(NeusogaError, match="coplanar"):
+        validate_points(plane)
+    k = 7  # not on the stride (every 2nd point): only the extents pass sees it
+    assert k % -(-n // _CHUNK) != 0
+    plane[k] += 0.01 * q[2]
+    np.testing.assert_allclose(principal_extents(plane)[2], 0.01, rtol=1e-6)

@@ -479,16 +479,19 @@ def observe_cloud(
             # section at alpha from the neighbouring slabs' points too, so the
             # rings of neighbouring slices share points and do not jitter)
             if fit:
-                qs = q[lay.order][:, [*PLANE_AXES[a], a]]
+                # (u, v) in float32 and w, in the axis order (one gather each)
+                ws = q[lay.order, a]
+                uv32 = q[:, list(PLANE_AXES[a])].astype(np.float32)[lay.order]
                 hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
-                f0 = np.searchsorted(qs[:, 2], lay.positions - hw, side="left")
-                f1 = np.searchsorted(qs[:, 2], lay.positions + hw, side="right")
+                f0 = np.searchsorted(ws, lay.positions - hw, side="left")
+                f1 = np.searchsorted(ws, lay.positions + hw, side="right")
             for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
                 counts[a].append(int(i1 - i0))
                 sp = None
                 if fit and i1 > i0:
-                    sp = qs[f0[k] : f1[k]].astype(np.float32)
-                    sp[:, 2] = qs[f0[k] : f1[k], 2] - alpha
+                    sp = np.empty((f1[k] - f0[k], 3), np.float32)
+                    sp[:, :2] = uv32[f0[k] : f1[k]]
+                    sp[:, 2] = ws[f0[k] : f1[k]] - alpha
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))
                 else:
@@ -496,6 +499,8 @@ def observe_cloud(
                     tasks.append(image_task(mask, params, keep, sp))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
+            if fit:
+                del ws, uv32
     progress.total = len(tasks)
     # slices are traced once mended from their neighbours (`mend_slice`, in the pool)
     groups = []
