@@ -545,8 +545,9 @@ def observe_cloud(
         "generator": f"neusoga-warp {__version__}",
         "n_points": n_input,
         "outliers_dropped": int(drop.sum()),
-        "bounds_min": points.min(axis=0).tolist(),
-        "bounds_max": points.max(axis=0).tolist(),
+        # column by column: a reduction along axis 0 of an (n, 3) array is ~3x slower
+        "bounds_min": [float(points[:, k].min()) for k in range(3)],
+        "bounds_max": [float(points[:, k].max()) for k in range(3)],
         "closing_radius_px": {"views": view_r, **{AXIS_NAMES[a]: radii[a] for a in range(3)}},
         "slice_point_counts": {AXIS_NAMES[a]: counts[a] for a in range(3)},
     }

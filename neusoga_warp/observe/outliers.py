@@ -92,8 +92,8 @@ def _spread_bits(x: np.ndarray) -> np.ndarray:
 def morton_order(p: np.ndarray, bits: int = 10) -> np.ndarray:
     """A permutation putting the points in Z-curve order of a ``2^bits``-cell cube grid
     over their bounding box (stable: ties keep the input order)."""
-    lo = p.min(axis=0)
-    span = float((p.max(axis=0) - lo).max()) or 1.0
+    lo = np.array([p[:, k].min() for k in range(3)])  # columns: faster than axis=0
+    span = float(max(p[:, k].max() - lo[k] for k in range(3))) or 1.0
     cells = 1 << bits
     c = np.clip(((p - lo) * (cells / span)).astype(np.int64), 0, cells - 1)
     key = (
