@@ -359,3 +359,34 @@ def test_morton_order_is_a_permutation_along_the_curve():
     assert sorted(order) == list(range(64))
     # the first 8 of a 4^3 grid in Z order: the 2^3 corner block at the origin
     assert g[::-1][order[:8]].max() == 1.0 and g[::-1][order[8:]].max(axis=1).min() >= 1.0
+
+
+def test_mend_slice_and_mend_stack_agree():
+    """The pool's `mend_slice` (mend, then trace once) gives the sheet `mend_stack`
+    gives for a slice with a crack, and the slice's own rings where nothing mends."""
+    from neusoga_warp.model import Params
+    from neusoga_warp.observe.cloud import ImageTask, mend_slice, mend_stack, trace_rings
+
+    params = Params(raster=64, fit="raster", mend_px=2)
+    R = params.raster
+    yy, xx = np.mgrid[:R, :R]
+    disk = np.hypot(yy - 30, xx - 33) < 14
+
+    def pack(m):
+        return (np.packbits(m), m.shape, (0, 0))
+
+    solids = [pack(disk), None, pack(disk), pack(disk)]  # slice 1 empty: a crack
+    task = ImageTask(None, (0, 0), params, True)
+    mended = mend_stack(solids, params)
+    assert set(mended) == {1}
+    sheet, did, _, _ = mend_slice(task, solids[0], solids[1], solids[2])
+    assert did
+    assert len(sheet.rings) == len(mended[1].rings) == 1
+    np.testing.assert_array_equal(sheet.rings[0], mended[1].rings[0])  # same function
+    # slice 2 (neighbours: the empty slice and a disk): nothing to add, its own rings
+    sheet2, did2, _, _ = mend_slice(task, solids[1], solids[2], solids[3])
+    assert not did2
+    own = trace_rings(disk, (0, 0), params, None)
+    assert len(sheet2.rings) == len(own) == 1
+    np.testing.assert_array_equal(sheet2.rings[0], own[0])
+    assert mend_slice(task, None, None, None)[0].rings == []
