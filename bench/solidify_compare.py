@@ -32,9 +32,9 @@ def tasks_of(points, params):
     got = []
     orig = cloud.run_images
 
-    def capture(tasks, workers, progress):
+    def capture(tasks, *args):
         got.extend(tasks)
-        return orig(tasks, workers, progress)
+        return orig(tasks, *args)
 
     cloud.run_images = capture
     try:
