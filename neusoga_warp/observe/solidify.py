@@ -162,7 +162,7 @@ def _ring_is_background(mask: np.ndarray) -> bool:
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
     inner = ndimage.binary_erosion(mask, structure=_CROSS)
-    return int(mask.sum() - inner.sum())
+    return np.count_nonzero(mask) - np.count_nonzero(inner)
 
 
 def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None, filled=None):
@@ -174,11 +174,11 @@ def close_fill(mask: np.ndarray, r: int, dist_out: np.ndarray | None = None, fil
     """
     if r == 0:
         filled = fill_holes(mask)
-        return filled, int(filled.sum() - mask.sum())
+        return filled, np.count_nonzero(filled) - np.count_nonzero(mask)
     dil = dilate_disk(mask, r, dist_out)
     if filled is None:
         filled = fill_holes(dil)
-    gain = int(filled.sum() - dil.sum())
+    gain = np.count_nonzero(filled) - np.count_nonzero(dil)
     return erode_disk(filled, r), gain
 
 
@@ -225,7 +225,7 @@ class _Radii:
         if r not in self._stats:
             dil = self.dil(r)
             _, ncomp = ndimage.label(dil)
-            self._stats[r] = (int(ncomp), int(dil.sum()), int(self.filled(r).sum()))
+            self._stats[r] = (int(ncomp), np.count_nonzero(dil), np.count_nonzero(self.filled(r)))
         return self._stats[r]
 
     def solid(self, r: int) -> np.ndarray:
@@ -322,7 +322,7 @@ def solidify(
             if rb not in open_at:
                 _, dil_area, filled_area = radii.stats(rb)
                 solid = radii.solid(rb)
-                thick = 2.0 * solid.sum() / max(_perimeter(solid), 1)
+                thick = 2.0 * np.count_nonzero(solid) / max(_perimeter(solid), 1)
                 unfilled = filled_area - dil_area < fill_gain * filled_area
                 open_at[rb] = unfilled and thick < thin_factor * (rb + 1)
             return open_at[rb]
@@ -492,8 +492,8 @@ def rescue_open_parts(
         if n_bg <= 1:  # no hole: filling adds nothing
             continue
         filled = lab_bg != lab_bg[0, 0]
-        filled_area = int(filled.sum())
-        if filled_area - int(dil.sum()) >= open_fill * filled_area:
+        filled_area = np.count_nonzero(filled)
+        if filled_area - np.count_nonzero(dil) >= open_fill * filled_area:
             out = solid.copy()
             out[box] |= erode_disk(filled, rr)[q:-q, q:-q]
             return out
