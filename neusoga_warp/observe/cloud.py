@@ -133,7 +133,16 @@ def trace_rings(
     control polygon (`neusoga_warp.observe.fit`), its coordinates snapped to
     the model grid (`quantize_rings`).  ``"raster"``: the pixel-lattice
     contour simplified with ``simplify_px`` (format-1 files).
+
+    The solid is traced on its occupied box plus one pixel (the crop's margin
+    for the closing is only background): the same contours, shifted, on a
+    quarter of the pixels.
     """
+    rows, cols = np.flatnonzero(solid.any(axis=1)), np.flatnonzero(solid.any(axis=0))
+    if len(rows):
+        i0, j0 = max(rows[0] - 1, 0), max(cols[0] - 1, 0)
+        solid = solid[i0 : rows[-1] + 2, j0 : cols[-1] + 2]
+        offset = (offset[0] + i0, offset[1] + j0)
     if params.fit != "points":
         return mask_to_rings(
             solid, simplify_px=params.simplify_px, raster=params.raster, offset=offset
