@@ -232,15 +232,19 @@ def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
     from neusoga_warp import autoselect
 
     assert autoselect.TIE_F == 0.002
-    it = iter(fs)
-    monkeypatch.setattr(
-        autoselect,
-        "fit_to_points",
-        lambda *a, **k: {"precision": 1, "recall": 1, "fscore": next(it)},
-    )
+    # each candidate gets its own ball; the mocked score reads which one it was
+    # handed (candidates are scored in threads, in no fixed order)
+    radius = dict(zip(CANDIDATES, (0.5, 0.4, 0.3), strict=True))
+
+    def score(mesh, *a, **k):
+        r = float(np.linalg.norm(mesh.vertices, axis=1).mean())
+        mode = min(CANDIDATES, key=lambda m: abs(radius[m] - r))
+        return {"precision": 1, "recall": 1, "fscore": fs[CANDIDATES.index(mode)]}
+
+    monkeypatch.setattr(autoselect, "fit_to_points", score)
     grid = GridSpec.cube(24)
     mode, scores, _, _ = choose_consensus(
-        UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, 0.5), grid
+        UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, radius[m]), grid
     )
     assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
     assert mode == chosen
