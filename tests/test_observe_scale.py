@@ -65,3 +65,36 @@ def test_workers_bit_identical():
         np.testing.assert_array_equal(x, y)
     assert serial.metadata["closing_radius_px"] == pooled.metadata["closing_radius_px"]
     assert serial.metadata["slice_point_counts"] == pooled.metadata["slice_point_counts"]
+    assert serial.metadata["slices_mended"] == pooled.metadata["slices_mended"]
+
+
+_ORIGINAL = {}
+
+
+def _failing_solidify(i, trace):  # module level: the pool pickles it by name
+    if i == 7:
+        raise ValueError("solidify failed on image 7")
+    return _ORIGINAL["solid"](i, trace)
+
+
+def _failing_mend(i, *args):
+    if i == 9:
+        raise RuntimeError("mend failed on slice 9")
+    return _ORIGINAL["mend"](i, *args)
+
+
+def test_pool_task_error_reaches_the_caller(monkeypatch):
+    """A task that fails in a worker raises its error in the caller (the rest of
+    the queue is dropped), and one that fails while mending does too."""
+    import neusoga_warp.observe.cloud as cloud
+
+    rng = np.random.default_rng(1234)
+    pts, _ = SHAPES["torus"](3000, rng)
+    _ORIGINAL.update(solid=cloud._solidify_task, mend=cloud._mend_task)
+    monkeypatch.setattr(cloud, "_solidify_task", _failing_solidify)
+    with pytest.raises(ValueError, match="image 7"):
+        build_model(pts, workers=2)
+    monkeypatch.setattr(cloud, "_solidify_task", _ORIGINAL["solid"])
+    monkeypatch.setattr(cloud, "_mend_task", _failing_mend)
+    with pytest.raises(RuntimeError, match="slice 9"):
+        build_model(pts, workers=2)

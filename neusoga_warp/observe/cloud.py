@@ -391,24 +391,28 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
         solid_done = np.zeros(n, bool)
         submitted = np.zeros(n, bool)
         left = n + int((group_of >= 0).sum())  # solidify tasks + mend tasks
-        while left:
-            kind, j, fut = finished.get()
-            left -= 1
-            res = fut.result()
-            if kind == "mend":
-                finish(j, res)
-                continue
-            results[j] = res
-            solid_done[j] = True
-            if group_of[j] < 0:
-                progress.update()
-                continue
-            for k in neighbours(j):
-                if k is None or submitted[k]:
+        try:
+            while left:
+                kind, j, fut = finished.get()
+                left -= 1
+                res = fut.result()
+                if kind == "mend":
+                    finish(j, res)
                     continue
-                if all(m is None or solid_done[m] for m in neighbours(k)):
-                    submitted[k] = True
-                    submit("mend", k, _mend_task, *mend_args(k))
+                results[j] = res
+                solid_done[j] = True
+                if group_of[j] < 0:
+                    progress.update()
+                    continue
+                for k in neighbours(j):
+                    if k is None or submitted[k]:
+                        continue
+                    if all(m is None or solid_done[m] for m in neighbours(k)):
+                        submitted[k] = True
+                        submit("mend", k, _mend_task, *mend_args(k))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # a task failed: drop the rest
+            raise
     return results
 
 
