@@ -79,6 +79,26 @@ def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
     return pts
 
 
+def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
+    """``trimesh.sample.sample_surface(mesh, count, seed=seed)[0]``, bit for bit, without
+    trimesh's cached per-face arrays (cross products of every face computed once, no
+    hashing of the mesh, edge vectors only of the faces drawn): a third of its time."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    o = v[f[:, 0]]
+    cross = np.cross(v[f[:, 1]] - o, v[f[:, 2]] - o)
+    weight_cum = np.cumsum(np.sqrt((cross**2).sum(axis=1)) / 2.0)
+    random = np.random.default_rng(seed).random
+    face = np.searchsorted(weight_cum, random(count) * weight_cum[-1])
+    fo = o[face]
+    vec = v[f[face, 1:]] - np.tile(fo, (1, 2)).reshape((-1, 2, 3))
+    lengths = random((len(vec), 2, 1))
+    flip = lengths.sum(axis=1).reshape(-1) > 1.0
+    lengths[flip] -= 1.0
+    lengths = np.abs(lengths)
+    return (vec * lengths).sum(axis=1) + fo
+
+
 def fit_to_points(
     mesh,
     points,
@@ -93,12 +113,14 @@ def fit_to_points(
     (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
     from scipy.spatial import cKDTree
 
-    from .metrics import sample_with_normals
-
     pts = score_points(points, max_points)
-    surf, _ = sample_with_normals(mesh, samples, seed=seed)
-    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(surf, workers=-1)
-    d_ps, _ = cKDTree(surf).query(pts, workers=-1)
+    surf = surface_samples(mesh, samples, seed=seed)
+    # only d <= tol matters: searches stop beyond it (a miss comes back as inf)
+    ub = float(np.nextafter(tol, np.inf))
+    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(
+        surf, workers=-1, distance_upper_bound=ub
+    )
+    d_ps, _ = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
     p = float((d_sp <= tol).mean())
     r = float((d_ps <= tol).mean())
     f = 2 * p * r / (p + r) if p + r > 0 else 0.0
@@ -154,32 +176,56 @@ def choose_consensus(
     widens the tolerance with it, so the surface is not faulted for the gaps
     the stride made.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from scipy.spatial import cKDTree
 
-    from .mesh import mesh_from_field
+    from .mesh import mesh_from_field, resolve_method
 
     points = score_points(points, max_points)
     tree = cKDTree(points)  # shared by the tolerance and every candidate's score
     tol = score_tolerance(model, points, tol_frac, tree=tree)
-    scores, fields, meshes = {}, {}, {}
-    for mode in candidates:
-        field = evaluate(mode)
-        fields[mode] = field
+    kw = dict(mesh_kw or {})
+
+    def mesh_and_score(field):
         try:
             mesh = mesh_from_field(
-                field, grid, model.center, model.scale, rotation=model.rotation, **(mesh_kw or {})
+                field, grid, model.center, model.scale, rotation=model.rotation, **kw
             )
         except NeusogaError:
             mesh = None
         if mesh is not None and len(mesh.faces) == 0:
             mesh = None
-        meshes[mode] = mesh
         if mesh is None:
-            scores[mode] = {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
-        else:
-            scores[mode] = fit_to_points(
-                mesh, points, tol, tree=tree, samples=samples, max_points=max_points
-            )
+            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+        score = fit_to_points(mesh, points, tol, tree=tree, samples=samples, max_points=max_points)
+        return mesh, score
+
+    # each candidate is meshed and scored in a thread while the next one's field is
+    # evaluated (here, in this thread): VTK, NumPy and the k-d tree release the GIL.
+    # Warp's marching cubes (a CUDA device) stays in this thread.
+    threaded = resolve_method(kw.get("method", "auto"), kw.get("device")) != "warp"
+    fields, jobs = {}, {}
+    with ThreadPoolExecutor(max_workers=len(candidates) if threaded else 1) as ex:
+        for mode in candidates:
+            fields[mode] = evaluate(mode)
+            if threaded:
+                jobs[mode] = ex.submit(mesh_and_score, fields[mode])
+            else:
+                jobs[mode] = _Done(mesh_and_score(fields[mode]))
+        done = {mode: jobs[mode].result() for mode in candidates}
+    meshes = {mode: done[mode][0] for mode in candidates}
+    scores = {mode: done[mode][1] for mode in candidates}
     top = max(scores[m]["fscore"] for m in candidates)
     best = next(m for m in candidates if scores[m]["fscore"] >= top - TIE_F)
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
+
+
+class _Done:
+    """A finished result with a future's ``result()``."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value

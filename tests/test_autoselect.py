@@ -17,6 +17,7 @@ from neusoga_warp.autoselect import (
     fit_to_points,
     score_tolerance,
     select_grid,
+    surface_samples,
 )
 from neusoga_warp.backends import get_backend
 from neusoga_warp.errors import NeusogaError
@@ -72,6 +73,32 @@ def test_fit_to_points_tells_the_right_surface():
     assert on["precision"] > 0.98 and on["recall"] > 0.98 and on["fscore"] > 0.98
     off = fit_to_points(mesh, sphere_points(5000, 0.6), tol=0.03)
     assert off["fscore"] < 0.01
+
+
+def test_surface_samples_are_trimeshs():
+    """The sampler of the scores draws trimesh's ``sample_surface`` samples bit for bit
+    (so the choice is what it was with trimesh's), on meshes of uneven face areas."""
+    import trimesh
+
+    for k, mesh in enumerate(
+        [trimesh.creation.icosphere(subdivisions=3), trimesh.creation.box((1, 2, 0.1))]
+    ):
+        mesh = trimesh.Trimesh(mesh.vertices * [1.0, 0.3, 2.0], mesh.faces, process=False)
+        for seed in (0, 3):
+            want = trimesh.sample.sample_surface(mesh, 5000 + k, seed=seed)[0]
+            np.testing.assert_array_equal(surface_samples(mesh, 5000 + k, seed=seed), want)
+
+
+def test_fit_to_points_counts_a_point_exactly_at_tol():
+    """The searches stop at ``tol`` (distance_upper_bound) yet a distance equal to it
+    still counts, as ``d <= tol`` did with the full search."""
+    import trimesh
+
+    mesh = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+    # 0.5 above one of the surface samples (z = 0): its distance is exactly 0.5
+    pts = surface_samples(mesh, 2000, seed=0)[:1] + np.array([0.0, 0.0, 0.5])
+    assert fit_to_points(mesh, pts, tol=0.5, samples=2000)["recall"] == 1.0
+    assert fit_to_points(mesh, pts, tol=0.4999, samples=2000)["recall"] == 0.0
 
 
 @pytest.mark.parametrize("truth", CANDIDATES)
@@ -205,15 +232,19 @@ def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
     from neusoga_warp import autoselect
 
     assert autoselect.TIE_F == 0.002
-    it = iter(fs)
-    monkeypatch.setattr(
-        autoselect,
-        "fit_to_points",
-        lambda *a, **k: {"precision": 1, "recall": 1, "fscore": next(it)},
-    )
+    # each candidate gets its own ball; the mocked score reads which one it was
+    # handed (candidates are scored in threads, in no fixed order)
+    radius = dict(zip(CANDIDATES, (0.5, 0.4, 0.3), strict=True))
+
+    def score(mesh, *a, **k):
+        r = float(np.linalg.norm(mesh.vertices, axis=1).mean())
+        mode = min(CANDIDATES, key=lambda m: abs(radius[m] - r))
+        return {"precision": 1, "recall": 1, "fscore": fs[CANDIDATES.index(mode)]}
+
+    monkeypatch.setattr(autoselect, "fit_to_points", score)
     grid = GridSpec.cube(24)
     mode, scores, _, _ = choose_consensus(
-        UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, 0.5), grid
+        UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, radius[m]), grid
     )
     assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
     assert mode == chosen
