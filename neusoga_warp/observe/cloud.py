@@ -27,7 +27,7 @@ from ..progress import NullProgress, Progress
 from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
-from .fit import FIT_SLAB_SPACINGS
+from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layout
@@ -515,9 +515,18 @@ def observe_cloud(
                 counts[a].append(int(i1 - i0))
                 sp = None
                 if fit and i1 > i0:
-                    sp = np.empty((f1[k] - f0[k], 3), np.float32)
-                    sp[:, :2] = uv32[f0[k] : f1[k]]
-                    sp[:, 2] = ws[f0[k] : f1[k]] - alpha
+                    m = f1[k] - f0[k]
+                    if m > MAX_SLAB_POINTS:
+                        # the even subsample fit_rings would take (the same points in
+                        # the same order), gathered here instead of copying all m
+                        sel = f0[k] + (np.arange(MAX_SLAB_POINTS) * (m / MAX_SLAB_POINTS)).astype(
+                            np.int64
+                        )
+                    else:
+                        sel = slice(f0[k], f1[k])
+                    sp = np.empty((len(ws[sel]), 3), np.float32)
+                    sp[:, :2] = uv32[sel]
+                    sp[:, 2] = ws[sel] - alpha
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))
                 else:
