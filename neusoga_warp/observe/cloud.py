@@ -507,10 +507,15 @@ def observe_cloud(
             if fit:
                 # (u, v) in float32 and w, in the axis order (one gather each)
                 ws = q[lay.order, a]
-                uv32 = q[:, list(PLANE_AXES[a])].astype(np.float32)[lay.order]
+                uvc = list(PLANE_AXES[a])
                 hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
                 f0 = np.searchsorted(ws, lay.positions - hw, side="left")
                 f1 = np.searchsorted(ws, lay.positions + hw, side="right")
+                # a cloud whose slabs exceed the fit's cap (10^7 points) gathers each
+                # slab's subsample straight from q; else (u, v) of all points once
+                uv32 = None
+                if (f1 - f0).max(initial=0) <= MAX_SLAB_POINTS:
+                    uv32 = q[:, uvc].astype(np.float32)[lay.order]
             for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
                 counts[a].append(int(i1 - i0))
                 sp = None
@@ -525,7 +530,7 @@ def observe_cloud(
                     else:
                         sel = slice(f0[k], f1[k])
                     sp = np.empty((len(ws[sel]), 3), np.float32)
-                    sp[:, :2] = uv32[sel]
+                    sp[:, :2] = uv32[sel] if uv32 is not None else q[lay.order[sel]][:, uvc]
                     sp[:, 2] = ws[sel] - alpha
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep))
