@@ -329,10 +329,18 @@ def run_open3d(points, names, o3d, spacing):
     return out
 
 
+def _peer_mesh(v, f, seconds):
+    """A peer's (mesh or None, seconds, error) from its vertices and faces."""
+    import trimesh
+
+    if len(f) == 0:
+        return None, seconds, "empty mesh"
+    return trimesh.Trimesh(v, f, process=True), seconds, None
+
+
 def run_meshlib(points, lib):
     """meshlib's normal-free local triangulation (``triangulatePointCloud``,
     default TriangulationParameters): not a solid, usually open at thin parts."""
-    import trimesh
 
     mr, mn = lib
     t0 = time.perf_counter()
@@ -341,10 +349,7 @@ def run_meshlib(points, lib):
         v, f = mn.getNumpyVerts(m), mn.getNumpyFaces(m.topology)
     except Exception as exc:
         return None, 0.0, f"{type(exc).__name__}: {exc}"
-    t = time.perf_counter() - t0
-    if len(f) == 0:
-        return None, t, "empty mesh"
-    return trimesh.Trimesh(v, f, process=True), t, None
+    return _peer_mesh(v, f, time.perf_counter() - t0)
 
 
 def run_pml_poisson(points, ml):
@@ -353,7 +358,6 @@ def run_pml_poisson(points, ml):
     propagated over the neighbour graph), then one global sign: flipped when
     most normals point towards the centroid (MeshLab's orientation leaves the
     global sign arbitrary; a user would flip an inside-out result)."""
-    import trimesh
 
     t0 = time.perf_counter()
     try:
@@ -372,10 +376,7 @@ def run_pml_poisson(points, ml):
         v, f = cm.vertex_matrix(), cm.face_matrix()
     except Exception as exc:
         return None, 0.0, f"{type(exc).__name__}: {exc}"
-    t = time.perf_counter() - t0
-    if len(f) == 0:
-        return None, t, "empty mesh"
-    return trimesh.Trimesh(v, f, process=True), t, None
+    return _peer_mesh(v, f, time.perf_counter() - t0)
 
 
 def run_peers(points, names, o3d=None):

@@ -27,7 +27,7 @@ from ..progress import NullProgress, Progress
 from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
-from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS
+from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS, even_subsample
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layout
@@ -58,6 +58,8 @@ class ImageTask:
     ``points``: the points its rings are fitted to (`trace_rings`): a slab's
     (m, 3) float32 ``(u, v, w - alpha)``, a view's (m, 2) ``(u, v)`` (the
     silhouette goes through the outermost points), or None.
+    ``is_slice``: a slab's image (its holes come from nesting, `Params.holes`),
+    not a view's silhouette.
     """
 
     crop: np.ndarray | None
@@ -65,6 +67,7 @@ class ImageTask:
     params: Params
     keep_mask: bool = False
     points: np.ndarray | None = None
+    is_slice: bool = False
 
 
 @dataclass
@@ -111,14 +114,18 @@ def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | No
 
 
 def image_task(
-    mask: np.ndarray, params: Params, keep_mask: bool = False, points: np.ndarray | None = None
+    mask: np.ndarray,
+    params: Params,
+    keep_mask: bool = False,
+    points: np.ndarray | None = None,
+    is_slice: bool = False,
 ) -> ImageTask:
     """The task of a full R x R raster mask: its `crop_box` crop (None when empty)."""
     box = crop_box(mask, params)
     if box is None:
-        return ImageTask(None, (0, 0), params, keep_mask)
+        return ImageTask(None, (0, 0), params, keep_mask, is_slice=is_slice)
     crop = np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]])
-    return ImageTask(crop, (box[0], box[2]), params, keep_mask, points)
+    return ImageTask(crop, (box[0], box[2]), params, keep_mask, points, is_slice)
 
 
 def trace_rings(
@@ -210,8 +217,7 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
         chord_factor=params.chord_factor,
         sheet_px=params.sheet_px,
     )
-    is_slice = task.keep_mask or (task.points is not None and task.points.shape[1] == 3)
-    if params.holes == "nested" and is_slice:  # (a view is a silhouette: filled)
+    if params.holes == "nested" and task.is_slice:  # (a view is a silhouette: filled)
         from .nesting import cut_nested_holes
 
         sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius)
@@ -520,23 +526,18 @@ def observe_cloud(
                 counts[a].append(int(i1 - i0))
                 sp = None
                 if fit and i1 > i0:
+                    # the even subsample fit_rings would take of a slab over its cap (the
+                    # same points in the same order), gathered here instead of all of them
                     m = f1[k] - f0[k]
-                    if m > MAX_SLAB_POINTS:
-                        # the even subsample fit_rings would take (the same points in
-                        # the same order), gathered here instead of copying all m
-                        sel = f0[k] + (np.arange(MAX_SLAB_POINTS) * (m / MAX_SLAB_POINTS)).astype(
-                            np.int64
-                        )
-                    else:
-                        sel = slice(f0[k], f1[k])
-                    sp = np.empty((len(ws[sel]), 3), np.float32)
+                    sel = f0[k] + even_subsample(m, MAX_SLAB_POINTS)
+                    sp = np.empty((len(sel), 3), np.float32)
                     sp[:, :2] = uv32[sel] if uv32 is not None else q[lay.order[sel]][:, uvc]
                     sp[:, 2] = ws[sel] - alpha
                 if i1 == i0:
-                    tasks.append(ImageTask(None, (0, 0), params, keep))
+                    tasks.append(ImageTask(None, (0, 0), params, keep, is_slice=True))
                 else:
                     mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append(image_task(mask, params, keep, sp))
+                    tasks.append(image_task(mask, params, keep, sp, is_slice=True))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
             if fit:
@@ -643,6 +644,6 @@ def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[in
             is None
         ):
             continue
-        task = ImageTask(None, (0, 0), params, True, pts[i] if pts else None)
+        task = ImageTask(None, (0, 0), params, True, pts[i] if pts else None, is_slice=True)
         out[i] = mend_slice(task, solids[i - 1], solids[i], solids[i + 1])[0]
     return out

@@ -69,6 +69,14 @@ MAX_SLAB_POINTS = 100_000  # most points a slab's fit reads (an even subsample b
 MAX_VIEW_POINTS = 1_000_000  # most points a view's fit reads
 
 
+def even_subsample(m: int, cap: int) -> np.ndarray:
+    """Indices of an even subsample of ``m`` items, at most ``cap`` (all of them when
+    ``m <= cap``): ``floor(i m / cap)``, in order."""
+    if m <= cap:
+        return np.arange(m)
+    return (np.arange(cap) * (m / cap)).astype(np.int64)
+
+
 def point_spacing(uv: np.ndarray) -> float:
     """Median nearest-neighbour distance of 2-D points (their units); 0 for < 2 points."""
     from scipy.spatial import cKDTree
@@ -346,7 +354,7 @@ def fit_rings(
         # them): an even subsample (every k-th point) still has tens of points per
         # pixel of boundary, and its k-d tree costs a fraction.  Images of clouds up
         # to ~10^6 points are below the caps and read every point.
-        keep = (np.arange(cap) * (len(uv) / cap)).astype(np.int64)
+        keep = even_subsample(len(uv), cap)
         uv = uv[keep]
         w = None if w is None else w[keep]
     if uv is not None and len(uv) >= 3:
@@ -444,11 +452,6 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     return float(np.percentile(ds, percentile)) if ds else 0.0
 
 
-def _disk(r: int) -> np.ndarray:
-    i, j = np.mgrid[-r : r + 1, -r : r + 1]
-    return i * i + j * j <= r * r
-
-
 def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
     """(solid area, area of its parts thinner than about ``2 width_px + 1`` px), pixels.
 
@@ -456,18 +459,14 @@ def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
     removes (panels seen edge-on, thin walls; a corner loses well under a
     pixel).
     """
-    from scipy import ndimage
+    from .solidify import dilate_disk, erode_disk
 
-    m = np.pad(np.asarray(solid, bool), width_px + 1)
+    m = np.pad(np.asarray(solid, bool), width_px + 1)  # padded: the border plays no part
     area = int(m.sum())
     if area == 0:
         return 0, 0
-    # erosion / dilation by the disk x^2 + y^2 <= w^2 are exactly the distance
-    # thresholds d > w / d <= w (pixel centres); the image is padded, so the
-    # border plays no part
-    disk = _disk(width_px)
-    core = ndimage.binary_erosion(m, structure=disk)
-    opened = ndimage.binary_dilation(core, structure=disk) if core.any() else core
+    core = erode_disk(m, width_px)
+    opened = dilate_disk(core, width_px) if core.any() else core
     return area, int((m & ~opened).sum())
 
 

@@ -29,7 +29,6 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-SMALL_DISK_PX = 4  # up to this radius the bands are a disk dilation, beyond a distance transform
 MAX_NEST_PX = 24  # the widest radius the nesting is read at (Params.open_radius_cap's default)
 
 
@@ -55,7 +54,7 @@ def nested_holes(
     radius: int,
     min_area_px: int = 9,
     *,
-    with_bands: bool = False,
+    with_grow: bool = False,
     dist2: np.ndarray | None = None,
 ):
     """The parts of ``solid`` that lie inside a second boundary: even nesting depth >= 2.
@@ -67,7 +66,7 @@ def nested_holes(
     region touching the outside directly (across a chord that closed a gap),
     or through one band, has depth 1, and each further band crossed adds one.
     Returns the regions of even depth >= 2 with at least ``min_area_px``
-    pixels (bool, same shape), and with ``with_bands`` also whether a wider
+    pixels (bool, same shape), and with ``with_grow`` also whether a wider
     radius could find more: a band away from the outside spans at least
     ``4 radius + 8`` px (a ring whose gap the closing left open).
     ``dist2``: the squared distance of every pixel to the nearest dot, if at
@@ -77,18 +76,12 @@ def nested_holes(
 
     solid = np.asarray(solid, dtype=bool)
     r = max(int(radius), 1)
-    if dist2 is not None:
-        near = dist2 <= r * r
-    elif r == 1:
-        near = dilate_disk(np.asarray(dots, bool), 1)
-    else:  # the disk x^2 + y^2 <= r^2, the same set as the distance threshold
-        i, j = np.mgrid[-r : r + 1, -r : r + 1]
-        near = ndimage.binary_dilation(np.asarray(dots, bool), structure=i * i + j * j <= r * r)
+    near = dilate_disk(np.asarray(dots, bool), r, dist2)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
     free, nb = ndimage.label(solid & ~near)
     out = np.zeros(solid.shape, dtype=bool)
     if nf < 2:  # depth 2 needs a band inside a region inside the solid
-        return (out, False) if with_bands else out
+        return (out, False) if with_grow else out
     outside = (~solid).astype(np.int64)  # one node: label 1
     bo = np.unique(_touching(band, outside)[:, 0])
 
@@ -108,7 +101,7 @@ def nested_holes(
         )
 
     if nb < 2:
-        return (out, grow()) if with_bands else out
+        return (out, grow()) if with_grow else out
     fb = _touching(free, band)
     fo = _touching(free, outside)[:, 0]
     bands_of = [[] for _ in range(nb + 1)]
@@ -141,8 +134,8 @@ def nested_holes(
         even &= area >= min_area_px
         even[0] = False
     if not even.any():
-        return (out, grow()) if with_bands else out
-    return (even[free], True) if with_bands else even[free]
+        return (out, grow()) if with_grow else out
+    return (even[free], True) if with_grow else even[free]
 
 
 def cut_nested_holes(
@@ -154,7 +147,7 @@ def cut_nested_holes(
     takes out ``dilate(H, radius)``, which reaches back to the dots of the
     boundary around it (as the closing's erosion would have).
     """
-    from .solidify import sq_edt
+    from .solidify import SMALL_DISK_PX, dilate_disk, sq_edt
 
     r0 = max(int(radius), 1)
     # a dotted inner boundary can keep a gap wider than the closing closed (the
@@ -172,12 +165,11 @@ def cut_nested_holes(
             pad = r + 1 if r == r0 else radii[-1] + 1
             dots = np.pad(crop, pad)
             sol = np.pad(np.asarray(solid, dtype=bool), pad)
-            # small radii: a disk dilation is cheaper than a distance transform
+            # small radii: the disk dilation is cheaper than a distance transform
             dist2 = None if r <= SMALL_DISK_PX and r == r0 else sq_edt(~dots)
-        holes, grow = nested_holes(dots, sol, r, min_area_px, with_bands=True, dist2=dist2)
+        holes, grow = nested_holes(dots, sol, r, min_area_px, with_grow=True, dist2=dist2)
         if holes.any():
-            cut = sq_edt(~holes) <= r * r
-            return solid & ~cut[pad:-pad, pad:-pad]
+            return solid & ~dilate_disk(holes, r)[pad:-pad, pad:-pad]
         if not grow:  # no ring inside the solid that a wider radius could close
             break
     return solid

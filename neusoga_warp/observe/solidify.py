@@ -99,15 +99,28 @@ def _load_edt():
 
 
 _edt = _load_edt()
-_CROSS = ndimage.generate_binary_structure(2, 1)
+#: up to this radius a disk dilation / erosion is a binary morphology with the
+#: disk x^2 + y^2 <= r^2 itself (faster than a distance transform there: 2-3x at
+#: r = 2-4 on 160^2 images), beyond it a threshold of the distance transform;
+#: both are the same set
+SMALL_DISK_PX = 4
+_DISKS: dict[int, np.ndarray] = {}
+
+
+def disk(r: int) -> np.ndarray:
+    """The structuring element ``x^2 + y^2 <= r^2`` (r = 1: the 3x3 cross)."""
+    if r not in _DISKS:
+        i, j = np.mgrid[-r : r + 1, -r : r + 1]
+        _DISKS[r] = i * i + j * j <= r * r
+    return _DISKS[r]
 
 
 def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
     """``{x : dist(x, mask) <= r}`` (``d2_out``: `sq_edt` of ``~mask``, if at hand)."""
     if d2_out is not None:
         return d2_out <= r * r
-    if r == 1:  # the disk x^2 + y^2 <= 1 is the 3x3 cross
-        return ndimage.binary_dilation(mask, structure=_CROSS)
+    if r <= SMALL_DISK_PX:
+        return ndimage.binary_dilation(mask, structure=disk(r))
     return sq_edt(~mask) <= r * r
 
 
@@ -115,7 +128,9 @@ def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
     """``{x : dist(x, ~mask) > r}``; ``mask`` has background within ``r`` of its edge
     pixels (padded) so that the image border plays no part."""
     if r == 1:
-        return ndimage.binary_erosion(mask, structure=_CROSS)
+        return ndimage.binary_erosion(mask, structure=disk(1))
+    if r <= SMALL_DISK_PX:  # outside the image is not background, as for sq_edt
+        return ndimage.binary_erosion(mask, structure=disk(r), border_value=1)
     return sq_edt(mask) > r * r
 
 
@@ -161,7 +176,7 @@ def _ring_is_background(mask: np.ndarray) -> bool:
 
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
-    inner = ndimage.binary_erosion(mask, structure=_CROSS)
+    inner = ndimage.binary_erosion(mask, structure=disk(1))
     return np.count_nonzero(mask) - np.count_nonzero(inner)
 
 
@@ -468,7 +483,7 @@ def rescue_open_parts(
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
     # component alone: a 4-neighbour in the solid is in the same 8-component)
-    edge = solid & ~ndimage.binary_erosion(solid, structure=_CROSS)
+    edge = solid & ~ndimage.binary_erosion(solid, structure=disk(1))
     area = np.bincount(lab.ravel(), minlength=n + 1)
     perim = np.bincount(lab[edge], minlength=n + 1)
     thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
