@@ -27,7 +27,7 @@ from ..progress import NullProgress, Progress
 from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
-from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS, even_subsample
+from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS, MAX_VIEW_POINTS, even_subsample
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layout
@@ -493,8 +493,13 @@ def observe_cloud(
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
             # a view is a silhouette (Phase I, an upper bound): its ring goes
-            # through the outermost points near it (most of its points lie inside)
-            vp = q[:, [u, v]].astype(np.float32) if params.fit == "points" else None
+            # through the outermost points near it (most of its points lie inside);
+            # past the fit's cap only the even subsample it would read (the same points)
+            vp = None
+            if params.fit == "points":
+                sel = even_subsample(len(q), MAX_VIEW_POINTS)
+                vp = np.empty((len(sel), 2), np.float32)
+                vp[:, 0], vp[:, 1] = q[sel, u], q[sel, v]
             tasks.append(image_task(mask, params, points=vp))
             stage_of.append(f"view {VIEW_NAMES[a]}")
     # slices: one sort per axis, slabs are contiguous ranges of it
@@ -512,7 +517,7 @@ def observe_cloud(
             # rings of neighbouring slices share points and do not jitter)
             if fit:
                 # (u, v) in float32 and w, in the axis order (one gather each)
-                ws = q[lay.order, a]
+                ws = lay.sorted_w
                 uvc = list(PLANE_AXES[a])
                 hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
                 f0 = np.searchsorted(ws, lay.positions - hw, side="left")
@@ -521,7 +526,8 @@ def observe_cloud(
                 # slab's subsample straight from q; else (u, v) of all points once
                 uv32 = None
                 if (f1 - f0).max(initial=0) <= MAX_SLAB_POINTS:
-                    uv32 = q[:, uvc].astype(np.float32)[lay.order]
+                    uv32 = np.empty((len(q), 2), np.float32)
+                    uv32[:, 0], uv32[:, 1] = q[lay.order, uvc[0]], q[lay.order, uvc[1]]
             for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
                 counts[a].append(int(i1 - i0))
                 sp = None
@@ -531,7 +537,11 @@ def observe_cloud(
                     m = f1[k] - f0[k]
                     sel = f0[k] + even_subsample(m, MAX_SLAB_POINTS)
                     sp = np.empty((len(sel), 3), np.float32)
-                    sp[:, :2] = uv32[sel] if uv32 is not None else q[lay.order[sel]][:, uvc]
+                    if uv32 is not None:
+                        sp[:, :2] = uv32[sel]
+                    else:
+                        rows = lay.order[sel]
+                        sp[:, 0], sp[:, 1] = q[rows, uvc[0]], q[rows, uvc[1]]
                     sp[:, 2] = ws[sel] - alpha
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, keep, is_slice=True))
@@ -540,6 +550,7 @@ def observe_cloud(
                     tasks.append(image_task(mask, params, keep, sp, is_slice=True))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
+            lay.order = lay.sorted_w = None  # only the positions are needed from here on
             if fit:
                 del ws, uv32
     progress.total = len(tasks)

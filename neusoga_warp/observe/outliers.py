@@ -14,14 +14,38 @@ by `solidify`'s ``min_area_px``, and the three axes must agree).
 
 ``ratio = 0`` turns the filter off.
 
-Speed (issue 15: the filter was 86% of an 86 s run at 10^7 points): the
-points are put in Morton (Z-curve) order of a 1024^3 grid first, so that
-consecutive queries walk the same branches of the k-d tree and the
-neighbours' ``d_k`` sit close in memory: on 10^6 points the one k-d tree
-query pass (every core) takes 1.4 s CPU instead of 5.3 s.  The queries run
-in blocks of `QUERY_BLOCK` points (bounded temporaries), and the median of
-the ``k = 8`` values is the mean of the 4th and 5th after a sort, which is
-what ``np.median`` computes.  The result is the same as the plain rule
+Exact up to `EXACT_MAX_POINTS` points; thinned above (issue 15: the exact
+rule took 14.9 s of a 31 s run at 10^7 points).  A larger cloud is thinned
+to one representative per cell of a cube grid over its bounding box (the
+first point of the cell in the input order), the rule runs on the
+representatives, and a point is dropped when its cell's representative is.
+The grid is the finest of ``2^10, 2^9, ...`` cells across the box's largest
+side (the Morton cells of `morton_order`, so one sort serves every level,
+never coarser than `THIN_MIN_BITS`) that leaves at most `EXACT_MAX_POINTS`
+representatives: 2^10 (3 * 10^6 bunny points, 1.7 * 10^6 representatives)
+or 2^9 (10^7 points, 8.0 * 10^5), a cell of 1/4 to 1/2 of a default
+256-pixel raster's pixel.  A stray alone in its cell stays its own representative and
+is judged as before, against representatives that are as dense as the cells;
+what changes is the scale: a dense surface seen through its cells looks as
+sparse as the cells are, so a stray within ``~ratio`` cell spacings of it
+(about a pixel) is kept where the exact rule, at the surface's own spacing,
+would drop it; and a stray that shares a cell with surface points shares
+their fate (kept).  Thin parts sparser than a cell are unchanged (every
+point its own representative).  On 3 * 10^6 bunny points plus 6,000 strays
+(half uniform in the box, half 1-5% of the box off the surface) the two
+rules agree on 99.995% of the points (strays dropped: 60.0% against the
+exact rule's 62.2%); on `tests/test_outliers_scale.py`'s sphere (3 * 10^6
+points, 1,600 strays) on 99.9994%, each catching 97.4% of the strays.
+
+Speed: the points are put in Morton (Z-curve) order of a 1024^3 grid first
+(a 30-bit key from a lookup table, sorted by two stable 16-bit passes, the
+radix sort NumPy runs on 16-bit integers), so that consecutive queries walk
+the same branches of the k-d tree and the neighbours' ``d_k`` sit close in
+memory: on 10^6 points the one k-d tree query pass (every core) takes 1.4 s
+CPU instead of 5.3 s.  The queries run in blocks of `QUERY_BLOCK` points
+(bounded temporaries), and the median of the ``k = 8`` values is the mean of
+the 4th and 5th after a sort, which is what ``np.median`` computes.  Up to
+`EXACT_MAX_POINTS` the result is the same as the plain rule
 (`outlier_mask_reference`, the tests compare them) but where a point has two
 neighbours at exactly the same distance at rank ``k``: which one the tree
 returns is arbitrary in either.
@@ -33,22 +57,54 @@ import numpy as np
 
 #: points queried per k-d tree call
 QUERY_BLOCK = 1 << 20
+#: the largest cloud the exact rule runs on; a larger one is thinned (module docstring)
+EXACT_MAX_POINTS = 2_000_000
+#: the coarsest thinning grid: 2^THIN_MIN_BITS cells across the bounding box
+THIN_MIN_BITS = 8
+#: bits per axis of the Morton grid (`morton_order`'s default)
+MORTON_BITS = 10
 
 
 def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
     """(n,) bool: True for the points the local rule drops (see module docstring); the
     defaults are `Params.outlier_k` and `Params.outlier_ratio`'s.
 
-    Deterministic (exact k-d tree queries); O(n k log n).
+    Deterministic (exact k-d tree queries); O(n k log n).  Clouds of more than
+    `EXACT_MAX_POINTS` points are judged through one representative per grid
+    cell (module docstring).
     """
-    from scipy.spatial import cKDTree
-
     p = np.asarray(points, dtype=np.float64)
     n = len(p)
     if ratio <= 0 or n <= k + 1:
         return np.zeros(n, bool)
-    order = morton_order(p)
-    ps = p[order]
+    key = morton_keys(p, MORTON_BITS)
+    order = radix_argsort(key)
+    drop = np.empty(n, bool)
+    if n <= EXACT_MAX_POINTS:
+        drop[order] = _rule_in_order(p[order], k, ratio)
+        return drop
+    ks = key[order]
+    del key
+    for bits in range(MORTON_BITS, THIN_MIN_BITS - 1, -1):
+        kk = ks >> np.uint32(3 * (MORTON_BITS - bits)) if bits < MORTON_BITS else ks
+        first = np.flatnonzero(kk[1:] != kk[:-1]) + 1
+        if len(first) + 1 <= EXACT_MAX_POINTS:
+            break
+    del ks, kk
+    first = np.concatenate([[0], first])  # each cell's first point in Morton order
+    if len(first) <= k + 1:
+        return np.zeros(n, bool)
+    rep_drop = _rule_in_order(p[order[first]], k, ratio)
+    drop[order] = np.repeat(rep_drop, np.diff(np.append(first, n)))
+    return drop
+
+
+def _rule_in_order(ps: np.ndarray, k: int, ratio: float) -> np.ndarray:
+    """The rule's mask of points ``ps`` given in Morton order (their order in the
+    k-d tree: consecutive queries walk the same branches)."""
+    from scipy.spatial import cKDTree
+
+    n = len(ps)
     tree = cKDTree(ps, balanced_tree=False, compact_nodes=False)  # ~3x faster to build
     dk = np.empty(n)
     nb = np.empty((n, k), np.int32 if n < 2**31 else np.int64)
@@ -56,13 +112,13 @@ def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarr
         d, idx = tree.query(ps[i0 : i0 + QUERY_BLOCK], k=k + 1, workers=-1)
         dk[i0 : i0 + len(d)] = d[:, k]  # column 0 is the point itself
         nb[i0 : i0 + len(d)] = idx[:, 1:]
-    del tree, ps
+    del tree
     drop = np.empty(n, bool)
     for i0 in range(0, n, QUERY_BLOCK):
         s = np.sort(dk[nb[i0 : i0 + QUERY_BLOCK]], axis=1)
         h = k // 2
         local = s[:, h] if k % 2 else (s[:, h - 1] + s[:, h]) / 2  # np.median's arithmetic
-        drop[order[i0 : i0 + len(s)]] = dk[i0 : i0 + len(s)] > ratio * local
+        drop[i0 : i0 + len(s)] = dk[i0 : i0 + len(s)] > ratio * local
     return drop
 
 
@@ -81,24 +137,45 @@ def outlier_mask_reference(points: np.ndarray, k: int = 8, ratio: float = 2.0) -
     return dk > ratio * local
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """The 10 low bits of ``x`` spread to every third bit (Morton code of one axis)."""
-    x = x.astype(np.uint64) & np.uint64(0x3FF)
-    for shift, mask in ((16, 0x030000FF), (8, 0x0300F00F), (4, 0x030C30C3), (2, 0x09249249)):
-        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
-    return x
+def _spread_table(bits: int) -> np.ndarray:
+    """(2^bits,) uint32: each index's bits spread to every third bit (one axis's
+    share of a Morton code)."""
+    x = np.arange(1 << bits, dtype=np.uint32)
+    out = np.zeros_like(x)
+    for b in range(bits):
+        out |= ((x >> np.uint32(b)) & np.uint32(1)) << np.uint32(3 * b)
+    return out
 
 
-def morton_order(p: np.ndarray, bits: int = 10) -> np.ndarray:
+def morton_keys(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
+    """(n,) uint32 Morton (Z-curve) codes of the points' cells in a ``2^bits``-cell cube
+    grid over their bounding box (x the most significant axis); ``bits`` in 1..10."""
+    if not 1 <= bits <= 10:
+        raise ValueError(f"Morton bits must be in 1..10 (a 32-bit key), got {bits}")
+    lo = [float(p[:, a].min()) for a in range(3)]  # columns: faster than axis=0
+    span = max(float(p[:, a].max()) - lo[a] for a in range(3)) or 1.0
+    cells = 1 << bits
+    table = _spread_table(bits)
+    key = np.zeros(len(p), np.uint32)
+    for a in range(3):
+        c = ((p[:, a] - lo[a]) * (cells / span)).astype(np.int64)
+        np.clip(c, 0, cells - 1, out=c)
+        key |= table[c] << np.uint32(2 - a)
+    return key
+
+
+def radix_argsort(key: np.ndarray) -> np.ndarray:
+    """``np.argsort(key, kind="stable")`` of a uint32 key by two stable passes over
+    its 16-bit halves (NumPy's radix sort; ~2x faster than its sort of 32-bit ints)."""
+    key = np.asarray(key, np.uint32)
+    order = np.argsort((key & np.uint32(0xFFFF)).astype(np.uint16), kind="stable")
+    if len(key) and int(key.max()) >> 16:
+        hi = (key[order] >> np.uint32(16)).astype(np.uint16)
+        order = order[np.argsort(hi, kind="stable")]
+    return order
+
+
+def morton_order(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
     """A permutation putting the points in Z-curve order of a ``2^bits``-cell cube grid
     over their bounding box (stable: ties keep the input order)."""
-    lo = np.array([p[:, k].min() for k in range(3)])  # columns: faster than axis=0
-    span = float(max(p[:, k].max() - lo[k] for k in range(3))) or 1.0
-    cells = 1 << bits
-    c = np.clip(((p - lo) * (cells / span)).astype(np.int64), 0, cells - 1)
-    key = (
-        (_spread_bits(c[:, 0]) << np.uint64(2))
-        | (_spread_bits(c[:, 1]) << np.uint64(1))
-        | _spread_bits(c[:, 2])
-    )
-    return np.argsort(key, kind="stable")
+    return radix_argsort(morton_keys(np.asarray(p, dtype=np.float64), bits))

@@ -9,9 +9,18 @@ import numpy as np
 
 
 def pixel_index(u: np.ndarray, R: int) -> np.ndarray:
-    """Pixel of coordinate u in an R-pixel raster over [-1, 1]: floor((u + 1) / p), clipped."""
+    """Pixel of coordinate u in an R-pixel raster over [-1, 1]: floor((u + 1) / p), clipped.
+
+    int32 (``R * R`` flat indices fit it for every raster `Params` allows).
+    Truncation instead of the floor: the two differ only below 0, which the
+    clip sends to pixel 0 either way.
+    """
     p = 2.0 / R
-    return np.clip(np.floor((u + 1.0) / p).astype(np.int64), 0, R - 1)
+    i = np.asarray((np.asarray(u, dtype=np.float64) + 1.0) / p)
+    np.clip(i, -1.0, float(R), out=i)  # in int32 range before the cast (inf, huge values)
+    out = i.astype(np.int32)
+    np.clip(out, 0, R - 1, out=out)
+    return out
 
 
 def pixel_centers(R: int) -> np.ndarray:
@@ -50,23 +59,71 @@ class SlabLayout:
     spacing: float  # Delta_a
     half_width: float  # gamma * Delta_a
     bounds: np.ndarray  # (K_a, 2) [start, stop) into the points sorted along the axis
-    order: np.ndarray  # (n,) argsort of the points along the axis
+    order: np.ndarray  # (n,) argsort of the points along the axis (stable)
+    sorted_w: np.ndarray | None = None  # (n,) the axis coordinate in that order
 
 
 def slab_layout(q: np.ndarray, axis: int, *, slices: int, gamma: float, R: int) -> SlabLayout:
     """Slice positions and, for each slice, the points with |q[a] - alpha_k| <= gamma Delta_a.
 
-    The cloud is sorted along the axis once; each slab is a contiguous range of
-    that order found by binary search (cost O(n log n + K log n), no per-slice scan).
+    The cloud is sorted along the axis once (`stable_argsort`); each slab is a
+    contiguous range of that order found by binary search (cost O(n log n +
+    K log n), no per-slice scan).
     """
     w = q[:, axis]
     lo, hi = float(w.min()), float(w.max())
     K = max(1, math.ceil((hi - lo) * slices / 2.0))
     delta = max((hi - lo) / K, 2.0 / R)
     pos = lo + (np.arange(1, K + 1) - 0.5) * delta
-    order = np.argsort(w, kind="stable")
+    order = stable_argsort(w)
     ws = w[order]
     hw = gamma * delta
     start = np.searchsorted(ws, pos - hw, side="left")
     stop = np.searchsorted(ws, pos + hw, side="right")
-    return SlabLayout(axis, pos, delta, hw, np.stack([start, stop], axis=1), order)
+    return SlabLayout(axis, pos, delta, hw, np.stack([start, stop], axis=1), order, ws)
+
+
+#: below this many values `stable_argsort` is NumPy's own sort
+RADIX_MIN = 1 << 16
+
+
+def stable_argsort(w: np.ndarray) -> np.ndarray:
+    """``np.argsort(w, kind="stable")`` of finite floats, the same permutation, ~2x faster
+    at 10^7 values (issue 15: three of these were a third of the rasterization).
+
+    The values are mapped to a 32-bit fixed-point key ``(w - min) * c``, which
+    never decreases where ``w`` increases (each step of the arithmetic is
+    monotone), sorted by two stable 16-bit passes (NumPy's radix sort,
+    `neusoga_warp.observe.outliers.radix_argsort`); then the runs of equal keys
+    (values closer than 1/2^32 of the range, ~3 * 10^4 of 10^7 bunny points)
+    are put in the order of their values, stably (``np.lexsort``).  The
+    result orders by (value, index), which is what a stable sort is.
+    """
+    from .outliers import radix_argsort
+
+    w = np.asarray(w)
+    n = len(w)
+    if n < RADIX_MIN:
+        return np.argsort(w, kind="stable")
+    lo, hi = float(w.min()), float(w.max())
+    # 2^32 - 256: (hi - lo) * c rounds to below 2^32 however the product rounds
+    c = 4294967040.0 / (hi - lo) if hi > lo else 0.0
+    if not (hi > lo and np.isfinite(hi - lo) and np.isfinite(c)):
+        return np.argsort(w, kind="stable")
+    key = ((w - lo) * c).astype(np.uint32)
+    order = radix_argsort(key)
+    ks = key[order]
+    del key
+    eq = ks[1:] == ks[:-1]  # eq[i]: sorted i and i + 1 share a key
+    del ks
+    if eq.any():
+        tied = np.zeros(n, bool)
+        tied[1:] = eq
+        tied[:-1] |= eq
+        at = np.flatnonzero(tied)  # the runs of equal keys, each contiguous
+        starts = np.ones(len(at), bool)
+        starts[1:] = ~eq[at[1:] - 1]
+        run = np.cumsum(starts)
+        o = order[at]  # in index order within a run (the radix passes are stable)
+        order[at] = o[np.lexsort((w[o], run))]  # lexsort is stable: equal values keep it
+    return order
