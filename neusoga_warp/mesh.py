@@ -44,8 +44,15 @@ LEVEL_GAP = 1e-3
 #: the implementation's working arrays (measured: skimage ~2x the input,
 #: Warp ~13 int32 per node for the edge/vertex/face index arrays)
 MC_BYTES_PER_VOXEL = {"skimage": 12, "vtk": 8, "warp": 64}
-#: x-planes of the volume padded and nudged at a time (`_padded_slab`): bounds the temporaries
-PAD_PLANES = 32
+#: x-planes of the volume padded and nudged at a time (`_padded_slab`): small reused
+#: temporaries (a fresh large one costs more in page faults than the arithmetic)
+PAD_PLANES = 4
+#: default bytes of one marching-cubes slab when no ``max_memory`` is given: larger
+#: slabs are no faster (the slab buffer is reused, the weld is cheap) and only raise
+#: the peak (10^7 points at 1024^3, README)
+MC_DEFAULT_SLAB_BYTES = 1 << 30
+#: padded planes below which `_padded_slab` runs in one thread
+PAD_THREAD_MIN = 64
 
 
 def vtk_available() -> bool:
@@ -128,14 +135,19 @@ def mesh_from_field(
     if vol.shape != grid.shape:
         raise NeusogaError(f"volume shape {vol.shape} does not match grid {grid.shape}")
     method = resolve_method(method, device)
-    vmax = float(np.nanmax(vol)) if vol.size else 0.0
-    if not vmax > level:
+    vmax = None
+    if vol.size == 0 or method != "vtk":  # (flying edges meshes a field with no surface)
+        vmax = float(np.nanmax(vol)) if vol.size else 0.0
+    if vmax is None or vmax > level:
+        verts, faces = marching_cubes_chunked(
+            vol, level, method=method, device=device, max_memory=max_memory
+        )
+    if vmax is None and len(faces) == 0:  # no surface: a pass over the field says why
+        vmax = float(np.nanmax(vol))
+    if not (vmax is None or vmax > level):
         raise NeusogaError(
             f"the field never exceeds {level} (max {vmax:.3g}): the reconstruction has no surface"
         )
-    verts, faces = marching_cubes_chunked(
-        vol, level, method=method, device=device, max_memory=max_memory
-    )
     # padded index i -> sample i - 1 at origin + (i - 1 + 0.5) * spacing
     sp = np.asarray(grid.spacing)
     q = verts * sp + (np.asarray(grid.origin) - 0.5 * sp)
@@ -151,7 +163,9 @@ def mesh_from_field(
     return trimesh.Trimesh(vertices=world, faces=faces, process=False)
 
 
-def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
+def _padded_slab(
+    vol: np.ndarray, a: int, b: int, level: float, out: np.ndarray | None = None
+) -> np.ndarray:
     """Padded planes [a, b] (inclusive) of ``vol`` (one layer of 0 around it), float32.
 
     Samples within `LEVEL_GAP` of the level are moved to ``level -+ LEVEL_GAP``
@@ -161,21 +175,60 @@ def _padded_slab(vol: np.ndarray, a: int, b: int, level: float) -> np.ndarray:
     triangles, and the vertices of a shared slab layer are welded by exact
     position without ambiguity.  The surface moves by at most ~LEVEL_GAP / |dF|
     of a cell (|dF| the difference of the two samples; 1e-3 cell for a sharp edge).
+
+    ``out``: a float32 buffer of at least ``b - a + 1`` padded planes to fill (its
+    leading planes are returned); the chunked marching cubes reuses one for every
+    slab.  Large slabs are filled by two threads (NumPy releases the GIL).
     """
     nx, ny, nz = vol.shape
-    out = np.zeros((b - a + 1, ny + 2, nz + 2), np.float32)
+    m = b - a + 1
+    if out is None or out.shape[0] < m or out.shape[1:] != (ny + 2, nz + 2):
+        out = np.empty((m, ny + 2, nz + 2), np.float32)
+    out = out[:m]
     s0, s1 = max(a - 1, 0), min(b - 1, nx - 1)  # padded plane i is sample plane i - 1
-    if s1 >= s0:
-        out[s0 + 1 - a : s1 + 2 - a, 1:-1, 1:-1] = vol[s0 : s1 + 1]
+    lo, hi = s0 + 1 - a, s1 + 2 - a  # out planes holding samples: [lo, hi)
+    out[:lo] = 0
+    out[max(hi, lo) :] = 0
+    if hi > lo:
+        out[lo:hi, 0] = 0
+        out[lo:hi, -1] = 0
+        out[lo:hi, 1:-1, 0] = 0
+        out[lo:hi, 1:-1, -1] = 0
     lv, gap = np.float32(level), np.float32(LEVEL_GAP)
     # the zero padding needs a look only when it is near the level itself
-    inner = out if abs(lv) < gap else out[:, 1:-1, 1:-1]
-    for i in range(0, out.shape[0], PAD_PLANES):  # a few planes at a time: small temporaries
-        s = inner[i : i + PAD_PLANES]
-        near = np.abs(s - lv) < gap
-        if near.any():
-            vals = s[near]
-            s[near] = np.where(vals > lv, lv + gap, lv - gap)
+    whole = abs(lv) < gap
+
+    def fill(i0: int, i1: int) -> None:
+        """Planes [i0, i1) of ``out``: copy the samples, nudge, a few planes at a time."""
+        buf = mask = None
+        for i in range(i0, i1, PAD_PLANES):
+            j = min(i + PAD_PLANES, i1)
+            k0, k1 = max(i, lo), min(j, hi)
+            if k1 > k0:
+                out[k0:k1, 1:-1, 1:-1] = vol[s0 + k0 - lo : s0 + k1 - lo]
+            s = out[i:j] if whole else out[i:j, 1:-1, 1:-1]
+            if not whole and k1 <= k0:
+                continue  # only padding here, far from the level
+            if buf is None:
+                buf = np.empty((PAD_PLANES, *s.shape[1:]), np.float32)
+                mask = np.empty(buf.shape, bool)
+            t, near = buf[: j - i], mask[: j - i]
+            np.subtract(s, lv, out=t)  # |s - lv| < gap, as float32, with no temporaries
+            np.abs(t, out=t)
+            np.less(t, gap, out=near)
+            if near.any():
+                vals = s[near]
+                s[near] = np.where(vals > lv, lv + gap, lv - gap)
+
+    if m < PAD_THREAD_MIN:
+        fill(0, m)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        half = m // 2
+        with ThreadPoolExecutor(2) as ex:
+            for f in [ex.submit(fill, 0, half), ex.submit(fill, half, m)]:
+                f.result()
     return out
 
 
@@ -199,6 +252,7 @@ def _mc_vtk(slab: np.ndarray, level: float, x0: int):
     img.SetDimensions(nz, ny, nx)  # VTK runs x fastest: our z is its x
     flat = np.ascontiguousarray(slab).ravel()
     img.GetPointData().SetScalars(numpy_to_vtk(flat, deep=False))
+    _vtk_smp_threads()
     fe = vtkFlyingEdges3D()
     fe.SetInputData(img)
     fe.SetValue(0, float(level))
@@ -211,10 +265,23 @@ def _mc_vtk(slab: np.ndarray, level: float, x0: int):
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     v = vtk_to_numpy(out.GetPoints().GetData())[:, ::-1].astype(np.float64)
     v[:, 0] += x0
-    f = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).reshape(-1, 3).astype(np.int64)
+    f = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).reshape(-1, 3)
     del flat  # the image borrowed its memory until here
     # reversing the axes mirrors the mesh: VTK's outward faces come back inward
-    return v, np.ascontiguousarray(f[:, ::-1])
+    return v, np.ascontiguousarray(f[:, ::-1], dtype=np.int64)
+
+
+def _vtk_smp_threads() -> None:
+    """Let VTK's filters use every core: its wheels start on the ``Sequential`` SMP
+    backend; flying edges on ``STDThread`` gives the same mesh, array for array
+    (tests/test_mesh_methods.py).  A backend chosen through VTK's own
+    ``VTK_SMP_BACKEND_IN_USE`` is left as it is."""
+    import os
+
+    from vtkmodules.vtkCommonCore import vtkSMPTools
+
+    if "VTK_SMP_BACKEND_IN_USE" not in os.environ and vtkSMPTools.GetBackend() == "Sequential":
+        vtkSMPTools.SetBackend("STDThread")
 
 
 def _mc_warp(slab: np.ndarray, level: float, x0: int, device: str | None):
@@ -279,16 +346,20 @@ def marching_cubes_chunked(
         raise NeusogaError(f"unknown marching-cubes method {method!r}")
     vol = np.asarray(volume)
     npad = vol.shape[0] + 2
-    budget = int(max_memory or default_max_memory())
+    budget = int(max_memory or min(default_max_memory(), MC_DEFAULT_SLAB_BYTES))
     rows = min(npad, _slab_rows(vol.shape, budget, MC_BYTES_PER_VOXEL[method]))
+    buf = None  # one slab buffer for every slab: no fresh pages per slab
     all_v, all_f = [], []
     n_total = 0
     seam = None  # (positions, global indices) of the vertices near the shared plane
     a = 0
     while True:
         b = min(a + rows - 1, npad - 1)
-        slab = _padded_slab(vol, a, b, level)
-        if not slab.min() < level < slab.max():
+        slab = _padded_slab(vol, a, b, level, out=buf)
+        if buf is None and b < npad - 1:
+            buf = slab  # the first slab has the most planes (only the last is shorter)
+        # (flying edges returns nothing for a slab no surface crosses: no passes to check)
+        if method != "vtk" and not slab.min() < level < slab.max():
             v, f = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # no surface crosses it
         elif method == "skimage":
             v, f = _mc_skimage(slab, level, a)
