@@ -30,7 +30,7 @@ from .contours import mask_to_rings
 from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS, MAX_VIEW_POINTS, even_subsample
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
-from .raster import pixel_index, raster_counts, slab_layout
+from .raster import pixel_index, raster_counts, slab_layouts
 from .solidify import mend_between, solidify
 
 __all__ = [
@@ -481,7 +481,6 @@ def observe_cloud(
     R = params.raster
     progress = progress or NullProgress()
     tasks, stage_of, counts = [], [], [[], [], []]
-    layouts = []
     # views (SPEC 6.3): every point in each plane
     # the view along axis a and the slices along axis a share one plane: the
     # flat pixel index of every point in it is computed once
@@ -502,13 +501,16 @@ def observe_cloud(
                 vp[:, 0], vp[:, 1] = q[sel, u], q[sel, v]
             tasks.append(image_task(mask, params, points=vp))
             stage_of.append(f"view {VIEW_NAMES[a]}")
-    # slices: one sort per axis, slabs are contiguous ranges of it
+    # slices: one sort per axis (the three side by side), slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
     fit = params.fit == "points"
+    with stage(timings, "slices: sort"):
+        layouts = slab_layouts(
+            q, slices=params.slices, gamma=params.gamma, R=R, threads=min(workers, 2)
+        )
     for a in range(3):
         with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
-            lay = slab_layout(q, a, slices=params.slices, gamma=params.gamma, R=R)
-            layouts.append(lay)
+            lay = layouts[a]
             pix = plane_pix[a][lay.order]
             plane_pix[a] = None
             # the slab's own points travel with its task: (u, v, w - alpha), float32

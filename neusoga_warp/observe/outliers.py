@@ -53,6 +53,8 @@ returns is arbitrary in either.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 #: points queried per k-d tree call
@@ -157,21 +159,30 @@ def morton_keys(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
     cells = 1 << bits
     table = _spread_table(bits)
     key = np.zeros(len(p), np.uint32)
+    t = np.empty(len(p))
+    c = np.empty(len(p), np.int32)
     for a in range(3):
-        c = ((p[:, a] - lo[a]) * (cells / span)).astype(np.int64)
-        np.clip(c, 0, cells - 1, out=c)
+        np.subtract(p[:, a], lo[a], out=t)
+        t *= cells / span
+        np.clip(t, 0, cells - 1, out=t)  # before the cast: the same cells as after it
+        c[:] = t  # truncation
         key |= table[c] << np.uint32(2 - a)
     return key
 
 
 def radix_argsort(key: np.ndarray) -> np.ndarray:
     """``np.argsort(key, kind="stable")`` of a uint32 key by two stable passes over
-    its 16-bit halves (NumPy's radix sort; ~2x faster than its sort of 32-bit ints)."""
-    key = np.asarray(key, np.uint32)
-    order = np.argsort((key & np.uint32(0xFFFF)).astype(np.uint16), kind="stable")
+    its 16-bit halves (NumPy's radix sort; ~2.5x faster than its sort of 32-bit ints)."""
+    key = np.ascontiguousarray(key, np.uint32)
+    if sys.byteorder == "little":
+        halves = key.view(np.uint16).reshape(-1, 2)  # [low, high] of each key, no copies
+        lo16, hi16 = halves[:, 0], halves[:, 1]
+    else:
+        lo16 = (key & np.uint32(0xFFFF)).astype(np.uint16)
+        hi16 = (key >> np.uint32(16)).astype(np.uint16)
+    order = np.argsort(lo16, kind="stable")
     if len(key) and int(key.max()) >> 16:
-        hi = (key[order] >> np.uint32(16)).astype(np.uint16)
-        order = order[np.argsort(hi, kind="stable")]
+        order = order[np.argsort(hi16[order], kind="stable")]
     return order
 
 

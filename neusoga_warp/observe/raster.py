@@ -83,6 +83,23 @@ def slab_layout(q: np.ndarray, axis: int, *, slices: int, gamma: float, R: int) 
     return SlabLayout(axis, pos, delta, hw, np.stack([start, stop], axis=1), order, ws)
 
 
+def slab_layouts(
+    q: np.ndarray, *, slices: int, gamma: float, R: int, threads: int = 1
+) -> list[SlabLayout]:
+    """`slab_layout` of the three axes; ``threads`` > 1 computes them side by side
+    (NumPy's sorts, gathers and arithmetic release the GIL; the same layouts)."""
+
+    def one(a: int) -> SlabLayout:
+        return slab_layout(q, a, slices=slices, gamma=gamma, R=R)
+
+    if threads <= 1 or len(q) < RADIX_MIN:
+        return [one(a) for a in range(3)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(min(int(threads), 3)) as ex:
+        return list(ex.map(one, range(3)))
+
+
 #: below this many values `stable_argsort` is NumPy's own sort
 RADIX_MIN = 1 << 16
 
