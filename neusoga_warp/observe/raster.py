@@ -12,15 +12,13 @@ def pixel_index(u: np.ndarray, R: int) -> np.ndarray:
     """Pixel of coordinate u in an R-pixel raster over [-1, 1]: floor((u + 1) / p), clipped.
 
     int32 (``R * R`` flat indices fit it for every raster `Params` allows).
-    Truncation instead of the floor: the two differ only below 0, which the
-    clip sends to pixel 0 either way.
+    Clipped to [0, R - 1] before the cast, where truncation is the floor: the
+    same pixels as flooring first and clipping after.
     """
     p = 2.0 / R
     i = np.asarray((np.asarray(u, dtype=np.float64) + 1.0) / p)
-    np.clip(i, -1.0, float(R), out=i)  # in int32 range before the cast (inf, huge values)
-    out = i.astype(np.int32)
-    np.clip(out, 0, R - 1, out=out)
-    return out
+    np.clip(i, 0.0, float(R - 1), out=i)
+    return i.astype(np.int32)
 
 
 def pixel_centers(R: int) -> np.ndarray:
