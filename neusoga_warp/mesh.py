@@ -178,7 +178,8 @@ def _padded_slab(
 
     ``out``: a float32 buffer of at least ``b - a + 1`` padded planes to fill (its
     leading planes are returned); the chunked marching cubes reuses one for every
-    slab.  Large slabs are filled by two threads (NumPy releases the GIL).
+    slab.  Large slabs are filled by two threads (NumPy releases the GIL) unless
+    `_threads` is 1.
     """
     nx, ny, nz = vol.shape
     m = b - a + 1
@@ -220,7 +221,7 @@ def _padded_slab(
                 vals = s[near]
                 s[near] = np.where(vals > lv, lv + gap, lv - gap)
 
-    if m < PAD_THREAD_MIN:
+    if m < PAD_THREAD_MIN or _threads() < 2:
         fill(0, m)
     else:
         from concurrent.futures import ThreadPoolExecutor
@@ -271,17 +272,31 @@ def _mc_vtk(slab: np.ndarray, level: float, x0: int):
     return v, np.ascontiguousarray(f[:, ::-1], dtype=np.int64)
 
 
+def _threads() -> int:
+    """Threads for meshing: the observation's worker count (``NEUSOGA_WORKERS``, else
+    the usable cores; 1 on an oversubscribed machine keeps everything on one core)."""
+    from .observe.cloud import default_workers
+
+    return default_workers()
+
+
 def _vtk_smp_threads() -> None:
-    """Let VTK's filters use every core: its wheels start on the ``Sequential`` SMP
-    backend; flying edges on ``STDThread`` gives the same mesh, array for array
-    (tests/test_mesh_methods.py).  A backend chosen through VTK's own
+    """Let VTK's filters use `_threads` cores: its wheels start on the ``Sequential``
+    SMP backend; flying edges on ``STDThread`` gives the same mesh, array for array
+    (tests/test_mesh_threads.py).  A backend chosen through VTK's own
     ``VTK_SMP_BACKEND_IN_USE`` is left as it is."""
     import os
 
     from vtkmodules.vtkCommonCore import vtkSMPTools
 
-    if "VTK_SMP_BACKEND_IN_USE" not in os.environ and vtkSMPTools.GetBackend() == "Sequential":
-        vtkSMPTools.SetBackend("STDThread")
+    if "VTK_SMP_BACKEND_IN_USE" in os.environ:
+        return
+    n = _threads()
+    want = "STDThread" if n > 1 else "Sequential"
+    if vtkSMPTools.GetBackend() != want:
+        vtkSMPTools.SetBackend(want)
+    if n > 1:
+        vtkSMPTools.Initialize(n)
 
 
 def _mc_warp(slab: np.ndarray, level: float, x0: int, device: str | None):

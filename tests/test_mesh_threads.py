@@ -40,8 +40,10 @@ def _reference_pad(vol, a, b, level):
     return ref
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
 @pytest.mark.parametrize("level", [0.5, 0.0004])
-def test_padded_slab_threads_and_reused_buffer(level):
+def test_padded_slab_threads_and_reused_buffer(level, workers, monkeypatch):
+    monkeypatch.setenv("NEUSOGA_WORKERS", workers)  # "2": large slabs on two threads
     vol = _noisy_torus(120)
     npad = vol.shape[0] + 2
     buf = np.full((PAD_THREAD_MIN + 20, npad, npad), 7.0, np.float32)  # stale values
@@ -56,10 +58,11 @@ def test_padded_slab_threads_and_reused_buffer(level):
 
 
 @needs_vtk
-def test_vtk_threads_give_the_sequential_mesh():
+def test_vtk_threads_give_the_sequential_mesh(monkeypatch):
     from vtkmodules.vtkCommonCore import vtkSMPTools
 
     vol = _noisy_torus(72)
+    monkeypatch.setenv("VTK_SMP_BACKEND_IN_USE", "as set here")  # keep the backends below
     before = vtkSMPTools.GetBackend()
     try:
         out = {}
@@ -84,10 +87,16 @@ def test_vtk_meshing_turns_threads_on(monkeypatch):
     monkeypatch.delenv("VTK_SMP_BACKEND_IN_USE", raising=False)
     try:
         vtkSMPTools.SetBackend("Sequential")
+        monkeypatch.setenv("NEUSOGA_WORKERS", "2")
         marching_cubes_chunked(_noisy_torus(16), 0.5, method="vtk")
         assert vtkSMPTools.GetBackend() == "STDThread"
+        assert vtkSMPTools.GetEstimatedNumberOfThreads() == 2
+        # one worker (an oversubscribed machine): one thread
+        monkeypatch.setenv("NEUSOGA_WORKERS", "1")
+        marching_cubes_chunked(_noisy_torus(16), 0.5, method="vtk")
+        assert vtkSMPTools.GetBackend() == "Sequential"
         # a backend the user chose through VTK's variable is left alone
-        vtkSMPTools.SetBackend("Sequential")
+        monkeypatch.setenv("NEUSOGA_WORKERS", "2")
         monkeypatch.setenv("VTK_SMP_BACKEND_IN_USE", "Sequential")
         marching_cubes_chunked(_noisy_torus(16), 0.5, method="vtk")
         assert vtkSMPTools.GetBackend() == "Sequential"
