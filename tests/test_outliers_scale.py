@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from neusoga_warp.observe import outliers
-from neusoga_warp.observe.raster import RADIX_MIN, pixel_index, stable_argsort
+from neusoga_warp.observe.raster import (
+    RADIX_MIN,
+    _stable_argsort_values,
+    pixel_index,
+    stable_argsort,
+)
 
 
 def sphere_cloud(rng, n, n_near, n_far):
@@ -128,7 +133,11 @@ def test_morton_keys_match_the_bitwise_code():
 )
 def test_stable_argsort_is_numpys_stable_sort(make):
     w = make(np.random.default_rng(9))
-    np.testing.assert_array_equal(stable_argsort(w), np.argsort(w, kind="stable"))
+    ref = np.argsort(w, kind="stable")
+    np.testing.assert_array_equal(stable_argsort(w), ref)
+    order, ws = _stable_argsort_values(w)  # the values in order come with it
+    np.testing.assert_array_equal(order, ref)
+    np.testing.assert_array_equal(ws, w[ref])
 
 
 def test_pixel_index_is_the_clipped_floor():

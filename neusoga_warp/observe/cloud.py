@@ -485,10 +485,14 @@ def observe_cloud(
     # the view along axis a and the slices along axis a share one plane: the
     # flat pixel index of every point in it is computed once
     plane_pix = []
+    axis_pix = {}  # each axis's pixel indices, computed once for its two planes
     for a in range(3):
         with stage(timings, f"view {VIEW_NAMES[a]}: rasterize"):
             u, v = PLANE_AXES[a]
-            pix = pixel_index(q[:, u], R) * R + pixel_index(q[:, v], R)
+            for k in (u, v):
+                if k not in axis_pix:
+                    axis_pix[k] = pixel_index(q[:, k], R)
+            pix = axis_pix[u] * R + axis_pix[v]
             plane_pix.append(pix)
             mask = raster_counts(pix, R) >= params.min_points_px
             # a view is a silhouette (Phase I, an upper bound): its ring goes
@@ -501,6 +505,7 @@ def observe_cloud(
                 vp[:, 0], vp[:, 1] = q[sel, u], q[sel, v]
             tasks.append(image_task(mask, params, points=vp))
             stage_of.append(f"view {VIEW_NAMES[a]}")
+    del axis_pix
     # slices: one sort per axis (the three side by side), slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
     fit = params.fit == "points"

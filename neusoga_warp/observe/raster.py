@@ -73,8 +73,7 @@ def slab_layout(q: np.ndarray, axis: int, *, slices: int, gamma: float, R: int) 
     K = max(1, math.ceil((hi - lo) * slices / 2.0))
     delta = max((hi - lo) / K, 2.0 / R)
     pos = lo + (np.arange(1, K + 1) - 0.5) * delta
-    order = stable_argsort(w)
-    ws = w[order]
+    order, ws = _stable_argsort_values(w)
     hw = gamma * delta
     start = np.searchsorted(ws, pos - hw, side="left")
     stop = np.searchsorted(ws, pos + hw, side="right")
@@ -114,21 +113,24 @@ def stable_argsort(w: np.ndarray) -> np.ndarray:
     are put in the order of their values, stably (``np.lexsort``).  The
     result orders by (value, index), which is what a stable sort is.
     """
+    return _stable_argsort_values(w)[0]
+
+
+def _stable_argsort_values(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(`stable_argsort` of ``w``, ``w`` in that order)."""
     from .outliers import radix_argsort
 
     w = np.asarray(w)
     n = len(w)
-    if n < RADIX_MIN:
-        return np.argsort(w, kind="stable")
-    lo, hi = float(w.min()), float(w.max())
+    lo, hi = (float(w.min()), float(w.max())) if n >= RADIX_MIN else (0.0, 0.0)
     # 2^32 - 256: (hi - lo) * c rounds to below 2^32 however the product rounds
     c = 4294967040.0 / (hi - lo) if hi > lo else 0.0
-    if not (hi > lo and np.isfinite(hi - lo) and np.isfinite(c)):
-        return np.argsort(w, kind="stable")
-    key = ((w - lo) * c).astype(np.uint32)
-    order = radix_argsort(key)
-    ks = key[order]
-    del key
+    if n < RADIX_MIN or not (hi > lo and np.isfinite(hi - lo) and np.isfinite(c)):
+        order = np.argsort(w, kind="stable")
+        return order, w[order]
+    order = radix_argsort(((w - lo) * c).astype(np.uint32))
+    ws = w[order]
+    ks = ((ws - lo) * c).astype(np.uint32)  # the keys in order: the same arithmetic
     eq = ks[1:] == ks[:-1]  # eq[i]: sorted i and i + 1 share a key
     del ks
     if eq.any():
@@ -140,5 +142,6 @@ def stable_argsort(w: np.ndarray) -> np.ndarray:
         starts[1:] = ~eq[at[1:] - 1]
         run = np.cumsum(starts)
         o = order[at]  # in index order within a run (the radix passes are stable)
-        order[at] = o[np.lexsort((w[o], run))]  # lexsort is stable: equal values keep it
-    return order
+        order[at] = o = o[np.lexsort((w[o], run))]  # lexsort is stable: equal values keep it
+        ws[at] = w[o]
+    return order, ws
