@@ -61,6 +61,7 @@ The adaptive radius (decision, see README design notes):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,10 +101,10 @@ def _load_edt():
 
 _edt = _load_edt()
 #: up to this radius a disk dilation / erosion is a binary morphology with the
-#: disk x^2 + y^2 <= r^2 itself (faster than a distance transform there: 2-3x at
-#: r = 2-4 on 160^2 images), beyond it a threshold of the distance transform;
-#: both are the same set
-SMALL_DISK_PX = 4
+#: disk x^2 + y^2 <= r^2 itself (`_morph`, shifted ORs / ANDs: 3-15x faster than a
+#: distance transform at r = 1-8 on 160^2 images), beyond it a threshold of the
+#: distance transform; both are the same set
+SMALL_DISK_PX = 8
 _DISKS: dict[int, np.ndarray] = {}
 
 
@@ -115,12 +116,56 @@ def disk(r: int) -> np.ndarray:
     return _DISKS[r]
 
 
+def _half_widths(r: int) -> list[int]:
+    """Half-width of the disk ``x^2 + y^2 <= r^2`` at each row offset 0..r."""
+    return [math.isqrt(r * r - k * k) for k in range(r + 1)]
+
+
+def _morph(mask: np.ndarray, half: list[int], erode: bool, border: bool = False) -> np.ndarray:
+    """Binary dilation (or erosion) by the symmetric set ``{(k, j) : |j| <= half[|k|]}``.
+
+    ``ndimage.binary_dilation`` / ``binary_erosion`` with that structure, bit
+    for bit (``border``: the value of pixels outside the image, erosion only),
+    as shifted ORs / ANDs: each row's run first (one run per half-width), then
+    the runs of the other row offsets, 2 r + 2 max(half) array operations
+    instead of one pass per element of the structure (~10x faster).
+    """
+    m = np.asarray(mask, dtype=bool)
+    runs = {0: m}
+    h = m
+    for a in range(1, max(half) + 1):
+        h = h.copy()
+        if erode:
+            h[:, a:] &= m[:, :-a]
+            h[:, :-a] &= m[:, a:]
+            if not border:
+                h[:, :a] = False
+                h[:, -a:] = False
+        else:
+            h[:, a:] |= m[:, :-a]
+            h[:, :-a] |= m[:, a:]
+        runs[a] = h
+    out = runs[half[0]].copy()
+    for k in range(1, len(half)):
+        row = runs[half[k]]
+        if erode:
+            out[k:] &= row[:-k]
+            out[:-k] &= row[k:]
+            if not border:
+                out[:k] = False
+                out[-k:] = False
+        else:
+            out[k:] |= row[:-k]
+            out[:-k] |= row[k:]
+    return out
+
+
 def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
     """``{x : dist(x, mask) <= r}`` (``d2_out``: `sq_edt` of ``~mask``, if at hand)."""
     if d2_out is not None:
         return d2_out <= r * r
     if r <= SMALL_DISK_PX:
-        return ndimage.binary_dilation(mask, structure=disk(r))
+        return _morph(mask, _half_widths(r), erode=False)
     return sq_edt(~mask) <= r * r
 
 
@@ -128,9 +173,9 @@ def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
     """``{x : dist(x, ~mask) > r}``; ``mask`` has background within ``r`` of its edge
     pixels (padded) so that the image border plays no part."""
     if r == 1:
-        return ndimage.binary_erosion(mask, structure=disk(1))
+        return _morph(mask, _half_widths(1), erode=True)
     if r <= SMALL_DISK_PX:  # outside the image is not background, as for sq_edt
-        return ndimage.binary_erosion(mask, structure=disk(r), border_value=1)
+        return _morph(mask, _half_widths(r), erode=True, border=True)
     return sq_edt(mask) > r * r
 
 
@@ -176,7 +221,7 @@ def _ring_is_background(mask: np.ndarray) -> bool:
 
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
-    inner = ndimage.binary_erosion(mask, structure=disk(1))
+    inner = _morph(mask, [1, 0], erode=True)
     return np.count_nonzero(mask) - np.count_nonzero(inner)
 
 
@@ -483,7 +528,7 @@ def rescue_open_parts(
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
     # component alone: a 4-neighbour in the solid is in the same 8-component)
-    edge = solid & ~ndimage.binary_erosion(solid, structure=disk(1))
+    edge = solid & ~_morph(solid, [1, 0], erode=True)
     area = np.bincount(lab.ravel(), minlength=n + 1)
     perim = np.bincount(lab[edge], minlength=n + 1)
     thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
@@ -560,7 +605,7 @@ def bridge_chords(
     if factor <= 0 or r < 1:
         return solid
     # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
-    edge = solid & ~ndimage.binary_erosion(solid, structure=np.ones((3, 3), bool))
+    edge = solid & ~_morph(solid, [1, 1], erode=True)  # the 3x3 square
     o = np.asarray(origin, dtype=np.int64)
     dots = np.argwhere(mask & edge) + o
     if len(dots) < 2:
