@@ -180,9 +180,15 @@ def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
 
 
 def point_spacing_px(mask: np.ndarray) -> float:
-    """90th percentile nearest-neighbour distance between occupied pixels (pixels)."""
-    from scipy.spatial import cKDTree
+    """90th percentile nearest-neighbour distance between occupied pixels (pixels).
 
+    The squared distance to the nearest other occupied pixel is an integer:
+    it is found by looking at the offsets of each squared distance in turn up
+    to ``SPACING_WINDOW_PX^2`` (most pixels have a neighbour within a few px),
+    and by a k-d tree of all occupied pixels for the few left; the square
+    roots are those the k-d tree computes (correctly rounded), so the
+    percentile is the one of a k-d tree query of all of them, bit for bit.
+    """
     ij = np.argwhere(mask)
     if len(ij) < 2:
         return 1.0
@@ -190,8 +196,46 @@ def point_spacing_px(mask: np.ndarray) -> float:
         ij_q = ij[:: len(ij) // 20000 + 1]
     else:
         ij_q = ij
-    d, _ = cKDTree(ij).query(ij_q, k=2)
-    return float(np.percentile(d[:, 1], 90))
+    k = SPACING_WINDOW_PX
+    padded = np.pad(np.asarray(mask, bool), k)
+    width = padded.shape[1]
+    flat = padded.ravel()
+    at = (ij_q[:, 0] + k) * width + (ij_q[:, 1] + k)
+    nn2 = np.full(len(ij_q), -1, np.int64)
+    todo = np.arange(len(ij_q))
+    for d2, offs in _spacing_offsets(k):
+        hit = np.zeros(len(todo), bool)
+        base = at[todo]
+        for di, dj in offs:
+            hit |= flat[base + (di * width + dj)]
+        nn2[todo[hit]] = d2
+        todo = todo[~hit]
+        if not len(todo):
+            break
+    d = np.sqrt(np.maximum(nn2, 0).astype(np.float64))
+    if len(todo):
+        from scipy.spatial import cKDTree
+
+        d[todo] = cKDTree(ij).query(ij_q[todo], k=2)[0][:, 1]
+    return float(np.percentile(d, 90))
+
+
+#: `point_spacing_px` looks for the nearest occupied pixel within this many pixels
+SPACING_WINDOW_PX = 6
+_OFFSETS: dict[int, list] = {}
+
+
+def _spacing_offsets(k: int) -> list[tuple[int, list[tuple[int, int]]]]:
+    """[(d2, offsets at squared distance d2)] for 0 < d2 <= k^2, by increasing d2."""
+    if k not in _OFFSETS:
+        groups: dict[int, list[tuple[int, int]]] = {}
+        for di in range(-k, k + 1):
+            for dj in range(-k, k + 1):
+                d2 = di * di + dj * dj
+                if 0 < d2 <= k * k:
+                    groups.setdefault(d2, []).append((di, dj))
+        _OFFSETS[k] = sorted(groups.items())
+    return _OFFSETS[k]
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
@@ -615,10 +659,12 @@ def bridge_chords(
         return solid
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
     mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
-    dist, _ = cKDTree(np.argwhere(mask) + o).query(mid, k=1)
-    keep = dist >= half - 1e-9  # Gabriel: the two ends are the nearest dots to the midpoint
     mi = np.rint(mid).astype(np.int64) - o
-    keep &= ~solid[mi[:, 0], mi[:, 1]]
+    # the cheap tests first; the Gabriel test (a k-d tree of every dot) last, on
+    # the pairs left (the same conjunction, most pairs' midpoints lie in the solid)
+    keep = ~solid[mi[:, 0], mi[:, 1]]
+    if not keep.any():
+        return solid
     d = pb - pa
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
     sag = r - np.sqrt(np.maximum(r * r - half * half, 0.0))
@@ -629,10 +675,19 @@ def bridge_chords(
         ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
         ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
         side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
-    lab, area = component_areas(solid)
-    ia, ib = dots[pairs[:, 0]] - o, dots[pairs[:, 1]] - o
-    speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
-    keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
+    scallop = side & (sag >= min_sag)
+    rest = keep & ~scallop
+    if rest.any():  # a chord across a gap: drawn when one end is a speck
+        lab, area = component_areas(solid)
+        ia, ib = dots[pairs[rest, 0]] - o, dots[pairs[rest, 1]] - o
+        speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
+        rest[rest] = speck < np.pi * r * r
+    keep &= scallop | rest
+    if not keep.any():
+        return solid
+    # Gabriel: the two ends are the nearest dots to the midpoint
+    dist, _ = cKDTree(np.argwhere(mask) + o).query(mid[keep], k=1)
+    keep[keep] = dist >= half[keep] - 1e-9
     if not keep.any():
         return solid
     a, b = pa[keep], pb[keep]
