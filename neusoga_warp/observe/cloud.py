@@ -220,7 +220,7 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
     if params.holes == "nested" and task.is_slice:  # (a view is a silhouette: filled)
         from .nesting import cut_nested_holes
 
-        sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius)
+        sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius, dots_d2=sol.dots_d2)
     t1 = time.perf_counter()
     rings = trace_rings(sol.mask, task.offset, params, task.points) if trace else None
     t2 = time.perf_counter()

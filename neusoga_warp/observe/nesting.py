@@ -76,7 +76,7 @@ def nested_holes(
 
     solid = np.asarray(solid, dtype=bool)
     r = max(int(radius), 1)
-    near = dilate_disk(np.asarray(dots, bool), r, dist2)
+    near = dilate_disk(None if dist2 is not None else np.asarray(dots, bool), r, dist2)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
     free, nb = ndimage.label(solid & ~near)
     out = np.zeros(solid.shape, dtype=bool)
@@ -139,15 +139,27 @@ def nested_holes(
 
 
 def cut_nested_holes(
-    crop: np.ndarray, solid: np.ndarray, radius: int, min_area_px: int = 9
+    crop: np.ndarray,
+    solid: np.ndarray,
+    radius: int,
+    min_area_px: int = 9,
+    *,
+    dots_d2: tuple | None = None,
 ) -> np.ndarray:
     """``solid`` (the closing of the dots ``crop`` at ``radius``) with its nested holes open.
 
     A hole region ``H`` lies farther than ``radius`` from every dot; opening it
     takes out ``dilate(H, radius)``, which reaches back to the dots of the
     boundary around it (as the closing's erosion would have).
+
+    Each radius is read on the solid's occupied box padded by ``radius + 1``:
+    the bands and regions are parts of the solid, and every dot within
+    ``radius`` of a solid pixel lies in that frame, so the result is the one of
+    any larger frame.  ``dots_d2``: ``(d2, (i0, j0))``, the squared distance
+    of every pixel of a frame whose first pixel is ``(i0, j0)`` of ``crop`` to
+    the nearest dot (`SolidifyResult.dots_d2`), used where it covers the frame.
     """
-    from .solidify import SMALL_DISK_PX, dilate_disk, sq_edt
+    from .solidify import _box, dilate_disk
 
     r0 = max(int(radius), 1)
     # a dotted inner boundary can keep a gap wider than the closing closed (the
@@ -157,19 +169,36 @@ def cut_nested_holes(
     while radii[-1] < MAX_NEST_PX:
         radii.append(min(2 * radii[-1], MAX_NEST_PX))
     crop = np.asarray(crop, dtype=bool)
-    if not crop.any() or not np.any(solid):
+    solid = np.asarray(solid, dtype=bool)
+    if not crop.any() or not solid.any():
         return solid
-    pad = 0
+    rows, cols = _box(solid)
     for r in radii:
-        if r + 1 > pad:  # (re)pad for this radius; most slices stop at the first
-            pad = r + 1 if r == r0 else radii[-1] + 1
-            dots = np.pad(crop, pad)
-            sol = np.pad(np.asarray(solid, dtype=bool), pad)
-            # small radii: the disk dilation is cheaper than a distance transform
-            dist2 = None if r <= SMALL_DISK_PX and r == r0 else sq_edt(~dots)
+        q = r + 1
+        f0, f1 = rows.start - q, cols.start - q  # the frame's first pixel (crop coordinates)
+        h, w = rows.stop - rows.start + 2 * q, cols.stop - cols.start + 2 * q
+        sol = _window(solid, f0, f1, h, w)
+        dist2 = None
+        if dots_d2 is not None:
+            d2, (i0, j0) = dots_d2
+            a, b = f0 - i0, f1 - j0
+            if a >= 0 and b >= 0 and a + h <= d2.shape[0] and b + w <= d2.shape[1]:
+                dist2 = d2[a : a + h, b : b + w]
+        dots = _window(crop, f0, f1, h, w) if dist2 is None else None
         holes, grow = nested_holes(dots, sol, r, min_area_px, with_grow=True, dist2=dist2)
         if holes.any():
-            return solid & ~dilate_disk(holes, r)[pad:-pad, pad:-pad]
+            cut = _window(dilate_disk(holes, r), -f0, -f1, *solid.shape)
+            return solid & ~cut
         if not grow:  # no ring inside the solid that a wider radius could close
             break
     return solid
+
+
+def _window(img: np.ndarray, i0: int, j0: int, h: int, w: int) -> np.ndarray:
+    """The (h, w) window of ``img`` whose first pixel is (i0, j0); False outside ``img``."""
+    out = np.zeros((h, w), bool)
+    a0, b0 = max(i0, 0), max(j0, 0)
+    a1, b1 = min(i0 + h, img.shape[0]), min(j0 + w, img.shape[1])
+    if a1 > a0 and b1 > b0:
+        out[a0 - i0 : a1 - i0, b0 - j0 : b1 - j0] = img[a0:a1, b0:b1]
+    return out

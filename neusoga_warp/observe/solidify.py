@@ -73,6 +73,10 @@ class SolidifyResult:
     mask: np.ndarray  # (R, R) bool, the recovered solid area
     radius: int  # the closing radius used, pixels
     tried: list[tuple]  # (r, components, dilated area, filled area) per radius tried
+    #: (d2, (i0, j0)): squared distance to the nearest dot of every pixel of a frame
+    #: whose first pixel is (i0, j0) of the mask (None without a transform), for
+    #: `neusoga_warp.observe.nesting.cut_nested_holes`
+    dots_d2: tuple | None = None
 
 
 def sq_edt(mask: np.ndarray) -> np.ndarray:
@@ -465,7 +469,10 @@ def solidify(
     solid = thicken_sheets(drop_small(solid, min_area_px), sheet_px)
     out = np.zeros_like(mask)
     out[_grow(box, sheet_px, mask.shape)] = solid
-    return SolidifyResult(out, best, tried)
+    d2 = None
+    if radii.dist_out is not None:
+        d2 = (radii.dist_out, (box[0].start - pad, box[1].start - pad))
+    return SolidifyResult(out, best, tried, d2)
 
 
 def _grow(box: tuple[slice, slice], m: int, shape: tuple[int, int]) -> tuple[slice, slice]:
