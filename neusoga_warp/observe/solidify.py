@@ -611,6 +611,41 @@ def rescue_open_parts(
     return solid
 
 
+#: `_gabriel` looks at the pixels around each midpoint up to this half-length, px
+GABRIEL_WINDOW_PX = 6
+
+
+def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
+    """Per pair of dots ``a``, ``b`` ((k, 2) pixel indices of ``mask``, at most
+    ``length`` apart): no dot of ``mask`` lies strictly inside the circle that
+    has ``ab`` as its diameter.
+
+    The test of a k-d tree query (nearest dot to the midpoint at distance
+    ``>= |ab| / 2 - 1e-9``) in exact integers: ``|2c - a - b|^2 >= |b - a|^2``
+    for every dot ``c`` (both sides are integers; the tree's distances are the
+    correctly rounded square roots of a quarter of them, and two distinct
+    integers below 2^40 differ by far more than 1e-9 there).  Short chords
+    read the dots in a window around the midpoint; longer ones query a tree.
+    """
+    s2 = a + b  # twice the midpoint
+    y = ((b - a) ** 2).sum(axis=1)
+    if length > 2 * GABRIEL_WINDOW_PX:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(np.argwhere(mask)).query(0.5 * s2, k=1)
+        return dist >= 0.5 * np.sqrt(y) - 1e-9
+    h = math.ceil(length / 2) + 1
+    d = np.arange(-h, h + 1)
+    di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
+    ci = (s2[:, 0] // 2)[:, None] + di[None, :]
+    cj = (s2[:, 1] // 2)[:, None] + dj[None, :]
+    inside = (2 * ci - s2[:, :1]) ** 2 + (2 * cj - s2[:, 1:]) ** 2 < y[:, None]
+    inside &= (ci >= 0) & (ci < mask.shape[0]) & (cj >= 0) & (cj < mask.shape[1])
+    hit = np.zeros(inside.shape, bool)
+    hit[inside] = mask[ci[inside], cj[inside]]
+    return ~hit.any(axis=1)
+
+
 def bridge_chords(
     solid: np.ndarray,
     mask: np.ndarray,
@@ -693,8 +728,7 @@ def bridge_chords(
     if not keep.any():
         return solid
     # Gabriel: the two ends are the nearest dots to the midpoint
-    dist, _ = cKDTree(np.argwhere(mask) + o).query(mid[keep], k=1)
-    keep[keep] = dist >= half[keep] - 1e-9
+    keep[keep] = _gabriel(mask, dots[pairs[keep, 0]] - o, dots[pairs[keep, 1]] - o, factor * r)
     if not keep.any():
         return solid
     a, b = pa[keep], pb[keep]
