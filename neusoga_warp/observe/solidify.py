@@ -702,11 +702,13 @@ def bridge_chords(
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
     mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
     mi = np.rint(mid).astype(np.int64) - o
-    # the cheap tests first; the Gabriel test (a k-d tree of every dot) last, on
-    # the pairs left (the same conjunction, most pairs' midpoints lie in the solid)
-    keep = ~solid[mi[:, 0], mi[:, 1]]
-    if not keep.any():
+    # the cheap tests first, each on the pairs the ones before kept (the same
+    # conjunction; most pairs' midpoints lie in the solid), the Gabriel test last
+    out_mid = ~solid[mi[:, 0], mi[:, 1]]
+    if not out_mid.any():
         return solid
+    # the other tests on the pairs left (in their order)
+    pairs, pa, pb, mid, half = (x[out_mid] for x in (pairs, pa, pb, mid, half))
     d = pb - pa
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
     sag = r - np.sqrt(np.maximum(r * r - half * half, 0.0))
@@ -718,13 +720,13 @@ def bridge_chords(
         ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
         side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
     scallop = side & (sag >= min_sag)
-    rest = keep & ~scallop
+    rest = ~scallop
     if rest.any():  # a chord across a gap: drawn when one end is a speck
         lab, area = component_areas(solid)
         ia, ib = dots[pairs[rest, 0]] - o, dots[pairs[rest, 1]] - o
         speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
         rest[rest] = speck < np.pi * r * r
-    keep &= scallop | rest
+    keep = scallop | rest
     if not keep.any():
         return solid
     # Gabriel: the two ends are the nearest dots to the midpoint
