@@ -230,8 +230,11 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
     thin = None
     if params.delta_px == 0 and task.points is not None and task.points.shape[1] == 3:
         from .fit import thin_area
+        from .solidify import _box
 
-        thin = thin_area(sol.mask)
+        # on the solid's occupied box (the counts do not depend on the margin)
+        box = _box(sol.mask)
+        thin = thin_area(sol.mask[box] if box is not None else sol.mask)
     sheet = Sheet(rings) if trace else None
     return ImageResult(sheet, sol.radius, t1 - t0, t2 - t1, solid, thin)
 
