@@ -29,6 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+_CROSS = ndimage.generate_binary_structure(2, 1)
 MAX_NEST_PX = 24  # the widest radius the nesting is read at (Params.open_radius_cap's default)
 
 
@@ -78,7 +79,7 @@ def nested_holes(
     r = max(int(radius), 1)
     near = dilate_disk(None if dist2 is not None else np.asarray(dots, bool), r, dist2)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
-    free, nb = ndimage.label(solid & ~near)
+    free, nb = ndimage.label(solid & ~near, structure=_CROSS)
     out = np.zeros(solid.shape, dtype=bool)
     if nf < 2:  # depth 2 needs a band inside a region inside the solid
         return (out, False) if with_grow else out

@@ -104,6 +104,10 @@ def _load_edt():
 
 
 _edt = _load_edt()
+#: 4- and 8-connectivity, made once (``ndimage.label``'s default is the cross,
+#: which it would otherwise build on every call)
+CROSS = ndimage.generate_binary_structure(2, 1)
+SQUARE = np.ones((3, 3), bool)
 #: up to this radius a disk dilation / erosion is a binary morphology with the
 #: disk x^2 + y^2 <= r^2 itself (`_morph`, shifted ORs / ANDs: 3-15x faster than a
 #: distance transform at r = 1-8 on 160^2 images), beyond it a threshold of the
@@ -250,7 +254,7 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     result is ``labels != labels[0, 0]``, and the mask itself when the
     background is a single component (nothing to fill).
     """
-    lab, n = ndimage.label(~mask)
+    lab, n = ndimage.label(~mask, structure=CROSS)
     if n <= 1 and (n == 0 or _ring_is_background(mask)):
         return mask.copy()
     if _ring_is_background(mask):
@@ -332,7 +336,7 @@ class _Radii:
         """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
         if r not in self._stats:
             dil = self.dil(r)
-            _, ncomp = ndimage.label(dil)
+            _, ncomp = ndimage.label(dil, structure=CROSS)
             self._stats[r] = (int(ncomp), np.count_nonzero(dil), np.count_nonzero(self.filled(r)))
         return self._stats[r]
 
@@ -355,7 +359,7 @@ def _box(mask: np.ndarray) -> tuple[slice, slice] | None:
 def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(labels, areas): 8-connected component labels of ``mask`` and the pixel
     count of each label (``areas[0]``, the background, is set to 0)."""
-    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    lab, _nl = ndimage.label(mask, structure=SQUARE)
     areas = np.bincount(lab.ravel())
     areas[0] = 0
     return lab, areas
@@ -574,7 +578,7 @@ def rescue_open_parts(
     share one frame (any padding); the growing closings run on the thin
     parts' dots cropped to their box and padded by ``open_radius_cap + 1``.
     """
-    lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
+    lab, n = ndimage.label(solid, structure=SQUARE)
     if n == 0:
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
@@ -599,7 +603,7 @@ def rescue_open_parts(
     for rr in range(r + 1, open_radius_cap + 1):
         o, q = open_radius_cap - rr, rr + 1
         dil = dist[o : H - o, o : W - o] <= rr * rr
-        lab_bg, n_bg = ndimage.label(~dil)
+        lab_bg, n_bg = ndimage.label(~dil, structure=CROSS)
         if n_bg <= 1:  # no hole: filling adds nothing
             continue
         filled = lab_bg != lab_bg[0, 0]
