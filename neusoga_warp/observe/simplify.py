@@ -64,30 +64,31 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     chain[offs[1:][keep] - 1] = True
     starts = offs[:-1][keep]
     ends = offs[1:][keep] - 1
+    rows, cols = coords[:, 0].copy(), coords[:, 1].copy()
     while len(starts):
         inner = ends - starts - 1
         has = inner > 0
-        starts, ends, inner = starts[has], ends[has], inner[has]
-        if not len(starts):
-            break
+        if not has.all():
+            starts, ends, inner = starts[has], ends[has], inner[has]
+            if not len(starts):
+                break
         # every interior point of every pending segment, grouped by segment
-        first = np.concatenate(([0], np.cumsum(inner)[:-1]))
+        csum = np.cumsum(inner)
+        first = csum - inner
         seg = np.repeat(np.arange(len(starts)), inner)
-        pts = np.arange(len(seg)) - first[seg] + starts[seg] + 1
-        r0, c0 = coords[starts, 0], coords[starts, 1]
-        r1, c1 = coords[ends, 0], coords[ends, 1]
+        pts = np.arange(csum[-1]) + (starts + 1 - first)[seg]
+        r0, c0 = rows[starts], cols[starts]
+        r1, c1 = rows[ends], cols[ends]
         dr, dc = r1 - r0, c1 - c0
         angle = -np.arctan2(dr, dc)
         sin, cos = np.sin(angle), np.cos(angle)
         seg_dist = c0 * sin + r0 * cos
         # the operations of scikit-image, per point
-        pr, pc = coords[pts, 0], coords[pts, 1]
+        pr, pc = rows[pts], cols[pts]
         dr0, dc0 = pr - r0[seg], pc - c0[seg]
         dr1, dc1 = pr - r1[seg], pc - c1[seg]
         drs, dcs = dr[seg], dc[seg]
-        proj0 = dr0 * drs + dc0 * dcs
-        proj1 = -dr1 * drs - dc1 * dcs
-        perp = (proj0 > 0) & (proj1 > 0)
+        perp = (dr0 * drs + dc0 * dcs > 0) & (-dr1 * drs - dc1 * dcs > 0)
         d = np.minimum(np.sqrt(dc0**2 + dr0**2), np.sqrt(dc1**2 + dr1**2))
         sp = seg[perp]
         d[perp] = np.abs(pr[perp] * cos[sp] + pc[perp] * sin[sp] - seg_dist[sp])
@@ -100,7 +101,6 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
         at = np.minimum.reduceat(pos, first)[split]
         new = pts[at]
         chain[new] = True
-        s, e = starts[split], ends[split]
-        starts = np.concatenate((s, new))
-        ends = np.concatenate((new, e))
+        starts = np.concatenate((starts[split], new))
+        ends = np.concatenate((new, ends[split]))
     return [coords[offs[i] : offs[i + 1]][chain[offs[i] : offs[i + 1]]] for i in range(len(chains))]
