@@ -189,13 +189,21 @@ def test_cut_nested_holes_frame_free(seed):
         got = cut_nested_holes(crop, s.mask, s.radius, dots_d2=s.dots_d2)
         np.testing.assert_array_equal(got, want)
         cut.append((want != s.mask).any())
+        # with the transform a radius beyond SMALL_DISK_PX made (read where it covers)
+        s = sol.solidify(crop, radius=sol.SMALL_DISK_PX + 1, sheet_px=1)
+        assert s.dots_d2 is not None
+        want = _cut_before(crop, s.mask, s.radius)
+        got = cut_nested_holes(crop, s.mask, s.radius, dots_d2=s.dots_d2)
+        np.testing.assert_array_equal(got, want)
     assert cut[0]  # the whole image has a hole to cut
 
 
 def test_dots_d2_is_the_distance_to_the_dots():
     """`SolidifyResult.dots_d2` holds the squared distance of its frame's pixels to the dots."""
     crop = nested_rings(1)
-    s = sol.solidify(crop)
+    # (a radius beyond SMALL_DISK_PX: the closing makes the transform; below it, none)
+    assert sol.solidify(crop, radius=3).dots_d2 is None
+    s = sol.solidify(crop, radius=sol.SMALL_DISK_PX + 2)
     d2, (i0, j0) = s.dots_d2
     h, w = d2.shape
     big = np.zeros((crop.shape[0] + 200, crop.shape[1] + 200), bool)

@@ -7,14 +7,15 @@ dotted rings; filling between the dilation and the erosion keeps them closed.
 Dilation and erosion by a disk are thresholds of Euclidean distance
 transforms (``dilate(M, D_r) = {x : dist(x, M) <= r}``, ``erode(X, D_r) =
 {x : dist(x, not X) > r}``), which is exact for the disk ``x^2 + y^2 <= r^2``
-that scikit-image's ``disk(r)`` uses, and lets every candidate radius reuse one
-transform of the mask.  The transforms are squared distances (`sq_edt`:
+that scikit-image's ``disk(r)`` uses.  Up to ``SMALL_DISK_PX`` they are a
+binary morphology with the disk itself (`_morph`: shifted ORs / ANDs, the
+same sets as ndimage's, bit for bit); beyond it one transform of the mask
+serves every larger radius.  The transforms are squared distances (`sq_edt`:
 the ``edt`` package's, ~2x faster than SciPy's, or SciPy's squared and
 rounded), compared with ``r^2``: exact integers, so ``d^2 <= r^2`` is the same
 test as ``d <= r`` on SciPy's float distance, bit for bit.  Each radius's
 closing is computed once (`solidify` keeps the dilation, fill and result of
-every radius it tried), and radius 1 uses the 3x3 cross (the disk
-``x^2 + y^2 <= 1``) directly.
+every radius it tried).
 
 The adaptive radius (decision, see README design notes):
 
@@ -302,18 +303,20 @@ class _Radii:
     the first time a larger radius is asked for (the open-band rescue): every
     closing lies inside the occupied box, so the padding only has to keep the
     image border out of reach (``pad >= r + 1``), and the statistics of a
-    radius do not depend on it.
+    radius do not depend on it.  Radii up to ``SMALL_DISK_PX`` dilate with
+    the disk itself (`_morph`: a few radii cost less than one transform); a
+    larger one makes the distance transform of the frame once.
     """
 
-    def __init__(self, sub: np.ndarray, pad: int, full_pad: int, transform: bool):
-        self.sub, self.full_pad, self.transform = sub, full_pad, transform
+    def __init__(self, sub: np.ndarray, pad: int, full_pad: int):
+        self.sub, self.full_pad = sub, full_pad
         self._stats: dict[int, tuple[int, int, int]] = {}
         self._frame(pad)
 
     def _frame(self, pad: int) -> None:
         self.pad = pad
         self.big = np.pad(self.sub, pad)
-        self.dist_out = sq_edt(~self.big) if self.transform else None
+        self.dist_out = None  # `sq_edt` of ~big, made when a radius beyond SMALL_DISK_PX needs it
         self._dil, self._filled, self._solid = {}, {}, {}
 
     def _reach(self, r: int) -> None:
@@ -323,6 +326,8 @@ class _Radii:
     def dil(self, r: int) -> np.ndarray:
         self._reach(r)
         if r not in self._dil:
+            if self.dist_out is None and r > SMALL_DISK_PX:
+                self.dist_out = sq_edt(~self.big)
             self._dil[r] = dilate_disk(self.big, r, self.dist_out)
         return self._dil[r]
 
@@ -417,7 +422,7 @@ def solidify(
     rescue = radius is None and open_radius_cap > cap
     # everything up to the chords happens on the occupied box, padded (`_Radii`)
     box = _box(mask)
-    radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1, cap > 0)
+    radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1)
     tried = []
     if radius is not None:
         best = radius
