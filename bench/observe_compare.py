@@ -8,7 +8,9 @@ every task as the pool does with one worker (solidify, nesting, mend, trace,
 fit: `run_images`), timing the process's CPU, and returns every image's
 rings, packed solid, radius, thin area and mended flag.  The two versions
 alternate, ``--repeat`` times; the script prints the images whose results
-differ (none is the claim) and the CPU seconds of each run::
+differ (none is the claim) and the CPU seconds of each run
+(``--solidify-only``: solidify and the nesting of every crop only, their
+masks, radii and tried statistics compared)::
 
     git archive 3660446 | tar -x -C /tmp/base
     PYTHONPATH=. python bench/observe_compare.py --base /tmp/base \\
@@ -40,6 +42,23 @@ class Quiet:
     def close(self): pass
 
 tasks, groups = pickle.load(open(sys.argv[1], "rb"))
+if sys.argv[3] == "solidify":  # solidify and the nesting of every crop, nothing else
+    import importlib
+    from neusoga_warp.observe.nesting import cut_nested_holes
+    solidify = importlib.import_module("neusoga_warp.observe.solidify").solidify
+    c0 = time.process_time()
+    out = []
+    for t in tasks:
+        if t.crop is None:
+            continue
+        p = t.params
+        s = solidify(t.crop, radius=p.radius, radius_cap=p.radius_cap,
+                     open_radius_cap=p.open_radius_cap, chord_factor=p.chord_factor,
+                     sheet_px=p.sheet_px)
+        m = cut_nested_holes(t.crop, s.mask, s.radius) if t.is_slice else s.mask
+        out.append((m.tobytes(), m.shape, s.radius, s.tried))
+    pickle.dump((time.process_time() - c0, out), open(sys.argv[2], "wb"))
+    raise SystemExit(0)
 c0 = time.process_time()
 res = cloud.run_images(tasks, 1, Quiet(), groups)
 cpu = time.process_time() - c0
@@ -76,9 +95,10 @@ def capture(points, path: str) -> int:
     return got["n"]
 
 
-def run(root: Path, tasks: str, out: str):
+def run(root: Path, tasks: str, out: str, what: str = "pool"):
     env = dict(os.environ, PYTHONPATH=str(root), NEUSOGA_WORKERS="1")
-    subprocess.run([sys.executable, "-c", CHILD, tasks, out], env=env, check=True, cwd=root)
+    cmd = [sys.executable, "-c", CHILD, tasks, out, what]
+    subprocess.run(cmd, env=env, check=True, cwd=root)
     with open(out, "rb") as f:
         return pickle.load(f)
 
@@ -91,6 +111,11 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", nargs="+", default=["bunny.ply", "torus.STL"])
     ap.add_argument("--points", nargs="+", type=int, default=[10000, 100000])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--solidify-only",
+        action="store_true",
+        help="time and compare solidify + the nesting of every crop, not the whole pool work",
+    )
     a = ap.parse_args(argv)
     versions = {"base": a.base.resolve(), "this": ROOT}
     total = {k: [] for k in versions}
@@ -105,7 +130,8 @@ def main(argv=None) -> int:
                 for rep in range(a.repeat):
                     order = list(versions) if rep % 2 == 0 else list(versions)[::-1]
                     for k in order:
-                        c, out = run(versions[k], tasks, os.path.join(tmp, k + ".pkl"))
+                        what = "solidify" if a.solidify_only else "pool"
+                        c, out = run(versions[k], tasks, os.path.join(tmp, k + ".pkl"), what)
                         cpu[k].append(c)
                         results[k] = out
                 differ = [
