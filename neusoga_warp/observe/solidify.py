@@ -7,14 +7,15 @@ dotted rings; filling between the dilation and the erosion keeps them closed.
 Dilation and erosion by a disk are thresholds of Euclidean distance
 transforms (``dilate(M, D_r) = {x : dist(x, M) <= r}``, ``erode(X, D_r) =
 {x : dist(x, not X) > r}``), which is exact for the disk ``x^2 + y^2 <= r^2``
-that scikit-image's ``disk(r)`` uses, and lets every candidate radius reuse one
-transform of the mask.  The transforms are squared distances (`sq_edt`:
+that scikit-image's ``disk(r)`` uses.  Up to ``SMALL_DISK_PX`` they are a
+binary morphology with the disk itself (`_morph`: shifted ORs / ANDs, the
+same sets as ndimage's, bit for bit); beyond it one transform of the mask
+serves every larger radius.  The transforms are squared distances (`sq_edt`:
 the ``edt`` package's, ~2x faster than SciPy's, or SciPy's squared and
 rounded), compared with ``r^2``: exact integers, so ``d^2 <= r^2`` is the same
 test as ``d <= r`` on SciPy's float distance, bit for bit.  Each radius's
 closing is computed once (`solidify` keeps the dilation, fill and result of
-every radius it tried), and radius 1 uses the 3x3 cross (the disk
-``x^2 + y^2 <= 1``) directly.
+every radius it tried).
 
 The adaptive radius (decision, see README design notes):
 
@@ -61,6 +62,7 @@ The adaptive radius (decision, see README design notes):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +74,10 @@ class SolidifyResult:
     mask: np.ndarray  # (R, R) bool, the recovered solid area
     radius: int  # the closing radius used, pixels
     tried: list[tuple]  # (r, components, dilated area, filled area) per radius tried
+    #: (d2, (i0, j0)): squared distance to the nearest dot of every pixel of a frame
+    #: whose first pixel is (i0, j0) of the mask (None without a transform), for
+    #: `neusoga_warp.observe.nesting.cut_nested_holes`
+    dots_d2: tuple | None = None
 
 
 def sq_edt(mask: np.ndarray) -> np.ndarray:
@@ -99,11 +105,15 @@ def _load_edt():
 
 
 _edt = _load_edt()
+#: 4- and 8-connectivity, made once (``ndimage.label``'s default is the cross,
+#: which it would otherwise build on every call)
+CROSS = ndimage.generate_binary_structure(2, 1)
+SQUARE = np.ones((3, 3), bool)
 #: up to this radius a disk dilation / erosion is a binary morphology with the
-#: disk x^2 + y^2 <= r^2 itself (faster than a distance transform there: 2-3x at
-#: r = 2-4 on 160^2 images), beyond it a threshold of the distance transform;
-#: both are the same set
-SMALL_DISK_PX = 4
+#: disk x^2 + y^2 <= r^2 itself (`_morph`, shifted ORs / ANDs: 3-15x faster than a
+#: distance transform at r = 1-8 on 160^2 images), beyond it a threshold of the
+#: distance transform; both are the same set
+SMALL_DISK_PX = 8
 _DISKS: dict[int, np.ndarray] = {}
 
 
@@ -115,12 +125,56 @@ def disk(r: int) -> np.ndarray:
     return _DISKS[r]
 
 
+def _half_widths(r: int) -> list[int]:
+    """Half-width of the disk ``x^2 + y^2 <= r^2`` at each row offset 0..r."""
+    return [math.isqrt(r * r - k * k) for k in range(r + 1)]
+
+
+def _morph(mask: np.ndarray, half: list[int], erode: bool, border: bool = False) -> np.ndarray:
+    """Binary dilation (or erosion) by the symmetric set ``{(k, j) : |j| <= half[|k|]}``.
+
+    ``ndimage.binary_dilation`` / ``binary_erosion`` with that structure, bit
+    for bit (``border``: the value of pixels outside the image, erosion only),
+    as shifted ORs / ANDs: each row's run first (one run per half-width), then
+    the runs of the other row offsets, 2 r + 2 max(half) array operations
+    instead of one pass per element of the structure (~10x faster).
+    """
+    m = np.asarray(mask, dtype=bool)
+    runs = {0: m}
+    h = m
+    for a in range(1, max(half) + 1):
+        h = h.copy()
+        if erode:
+            h[:, a:] &= m[:, :-a]
+            h[:, :-a] &= m[:, a:]
+            if not border:
+                h[:, :a] = False
+                h[:, -a:] = False
+        else:
+            h[:, a:] |= m[:, :-a]
+            h[:, :-a] |= m[:, a:]
+        runs[a] = h
+    out = runs[half[0]].copy()
+    for k in range(1, len(half)):
+        row = runs[half[k]]
+        if erode:
+            out[k:] &= row[:-k]
+            out[:-k] &= row[k:]
+            if not border:
+                out[:k] = False
+                out[-k:] = False
+        else:
+            out[k:] |= row[:-k]
+            out[:-k] |= row[k:]
+    return out
+
+
 def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
     """``{x : dist(x, mask) <= r}`` (``d2_out``: `sq_edt` of ``~mask``, if at hand)."""
     if d2_out is not None:
         return d2_out <= r * r
     if r <= SMALL_DISK_PX:
-        return ndimage.binary_dilation(mask, structure=disk(r))
+        return _morph(mask, _half_widths(r), erode=False)
     return sq_edt(~mask) <= r * r
 
 
@@ -128,16 +182,22 @@ def erode_disk(mask: np.ndarray, r: int) -> np.ndarray:
     """``{x : dist(x, ~mask) > r}``; ``mask`` has background within ``r`` of its edge
     pixels (padded) so that the image border plays no part."""
     if r == 1:
-        return ndimage.binary_erosion(mask, structure=disk(1))
+        return _morph(mask, _half_widths(1), erode=True)
     if r <= SMALL_DISK_PX:  # outside the image is not background, as for sq_edt
-        return ndimage.binary_erosion(mask, structure=disk(r), border_value=1)
+        return _morph(mask, _half_widths(r), erode=True, border=True)
     return sq_edt(mask) > r * r
 
 
 def point_spacing_px(mask: np.ndarray) -> float:
-    """90th percentile nearest-neighbour distance between occupied pixels (pixels)."""
-    from scipy.spatial import cKDTree
+    """90th percentile nearest-neighbour distance between occupied pixels (pixels).
 
+    The squared distance to the nearest other occupied pixel is an integer:
+    it is found by looking at the offsets of each squared distance in turn up
+    to ``SPACING_WINDOW_PX^2`` (most pixels have a neighbour within a few px),
+    and by a k-d tree of all occupied pixels for the few left; the square
+    roots are those the k-d tree computes (correctly rounded), so the
+    percentile is the one of a k-d tree query of all of them, bit for bit.
+    """
     ij = np.argwhere(mask)
     if len(ij) < 2:
         return 1.0
@@ -145,8 +205,46 @@ def point_spacing_px(mask: np.ndarray) -> float:
         ij_q = ij[:: len(ij) // 20000 + 1]
     else:
         ij_q = ij
-    d, _ = cKDTree(ij).query(ij_q, k=2)
-    return float(np.percentile(d[:, 1], 90))
+    k = SPACING_WINDOW_PX
+    padded = np.pad(np.asarray(mask, bool), k)
+    width = padded.shape[1]
+    flat = padded.ravel()
+    at = (ij_q[:, 0] + k) * width + (ij_q[:, 1] + k)
+    nn2 = np.full(len(ij_q), -1, np.int64)
+    todo = np.arange(len(ij_q))
+    for d2, offs in _spacing_offsets(k):
+        hit = np.zeros(len(todo), bool)
+        base = at[todo]
+        for di, dj in offs:
+            hit |= flat[base + (di * width + dj)]
+        nn2[todo[hit]] = d2
+        todo = todo[~hit]
+        if not len(todo):
+            break
+    d = np.sqrt(np.maximum(nn2, 0).astype(np.float64))
+    if len(todo):
+        from scipy.spatial import cKDTree
+
+        d[todo] = cKDTree(ij).query(ij_q[todo], k=2)[0][:, 1]
+    return float(np.percentile(d, 90))
+
+
+#: `point_spacing_px` looks for the nearest occupied pixel within this many pixels
+SPACING_WINDOW_PX = 6
+_OFFSETS: dict[int, list] = {}
+
+
+def _spacing_offsets(k: int) -> list[tuple[int, list[tuple[int, int]]]]:
+    """[(d2, offsets at squared distance d2)] for 0 < d2 <= k^2, by increasing d2."""
+    if k not in _OFFSETS:
+        groups: dict[int, list[tuple[int, int]]] = {}
+        for di in range(-k, k + 1):
+            for dj in range(-k, k + 1):
+                d2 = di * di + dj * dj
+                if 0 < d2 <= k * k:
+                    groups.setdefault(d2, []).append((di, dj))
+        _OFFSETS[k] = sorted(groups.items())
+    return _OFFSETS[k]
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
@@ -157,7 +255,7 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     result is ``labels != labels[0, 0]``, and the mask itself when the
     background is a single component (nothing to fill).
     """
-    lab, n = ndimage.label(~mask)
+    lab, n = ndimage.label(~mask, structure=CROSS)
     if n <= 1 and (n == 0 or _ring_is_background(mask)):
         return mask.copy()
     if _ring_is_background(mask):
@@ -176,7 +274,7 @@ def _ring_is_background(mask: np.ndarray) -> bool:
 
 def _perimeter(mask: np.ndarray) -> int:
     """4-connected boundary pixel count (cheap perimeter estimate)."""
-    inner = ndimage.binary_erosion(mask, structure=disk(1))
+    inner = _morph(mask, [1, 0], erode=True)
     return np.count_nonzero(mask) - np.count_nonzero(inner)
 
 
@@ -205,18 +303,20 @@ class _Radii:
     the first time a larger radius is asked for (the open-band rescue): every
     closing lies inside the occupied box, so the padding only has to keep the
     image border out of reach (``pad >= r + 1``), and the statistics of a
-    radius do not depend on it.
+    radius do not depend on it.  Radii up to ``SMALL_DISK_PX`` dilate with
+    the disk itself (`_morph`: a few radii cost less than one transform); a
+    larger one makes the distance transform of the frame once.
     """
 
-    def __init__(self, sub: np.ndarray, pad: int, full_pad: int, transform: bool):
-        self.sub, self.full_pad, self.transform = sub, full_pad, transform
+    def __init__(self, sub: np.ndarray, pad: int, full_pad: int):
+        self.sub, self.full_pad = sub, full_pad
         self._stats: dict[int, tuple[int, int, int]] = {}
         self._frame(pad)
 
     def _frame(self, pad: int) -> None:
         self.pad = pad
         self.big = np.pad(self.sub, pad)
-        self.dist_out = sq_edt(~self.big) if self.transform else None
+        self.dist_out = None  # `sq_edt` of ~big, made when a radius beyond SMALL_DISK_PX needs it
         self._dil, self._filled, self._solid = {}, {}, {}
 
     def _reach(self, r: int) -> None:
@@ -226,6 +326,8 @@ class _Radii:
     def dil(self, r: int) -> np.ndarray:
         self._reach(r)
         if r not in self._dil:
+            if self.dist_out is None and r > SMALL_DISK_PX:
+                self.dist_out = sq_edt(~self.big)
             self._dil[r] = dilate_disk(self.big, r, self.dist_out)
         return self._dil[r]
 
@@ -239,7 +341,7 @@ class _Radii:
         """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
         if r not in self._stats:
             dil = self.dil(r)
-            _, ncomp = ndimage.label(dil)
+            _, ncomp = ndimage.label(dil, structure=CROSS)
             self._stats[r] = (int(ncomp), np.count_nonzero(dil), np.count_nonzero(self.filled(r)))
         return self._stats[r]
 
@@ -262,7 +364,7 @@ def _box(mask: np.ndarray) -> tuple[slice, slice] | None:
 def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(labels, areas): 8-connected component labels of ``mask`` and the pixel
     count of each label (``areas[0]``, the background, is set to 0)."""
-    lab, _nl = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    lab, _nl = ndimage.label(mask, structure=SQUARE)
     areas = np.bincount(lab.ravel())
     areas[0] = 0
     return lab, areas
@@ -320,7 +422,7 @@ def solidify(
     rescue = radius is None and open_radius_cap > cap
     # everything up to the chords happens on the occupied box, padded (`_Radii`)
     box = _box(mask)
-    radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1, cap > 0)
+    radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1)
     tried = []
     if radius is not None:
         best = radius
@@ -376,7 +478,10 @@ def solidify(
     solid = thicken_sheets(drop_small(solid, min_area_px), sheet_px)
     out = np.zeros_like(mask)
     out[_grow(box, sheet_px, mask.shape)] = solid
-    return SolidifyResult(out, best, tried)
+    d2 = None
+    if radii.dist_out is not None:
+        d2 = (radii.dist_out, (box[0].start - pad, box[1].start - pad))
+    return SolidifyResult(out, best, tried, d2)
 
 
 def _grow(box: tuple[slice, slice], m: int, shape: tuple[int, int]) -> tuple[slice, slice]:
@@ -478,12 +583,12 @@ def rescue_open_parts(
     share one frame (any padding); the growing closings run on the thin
     parts' dots cropped to their box and padded by ``open_radius_cap + 1``.
     """
-    lab, n = ndimage.label(solid, structure=np.ones((3, 3), bool))
+    lab, n = ndimage.label(solid, structure=SQUARE)
     if n == 0:
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
     # component alone: a 4-neighbour in the solid is in the same 8-component)
-    edge = solid & ~ndimage.binary_erosion(solid, structure=disk(1))
+    edge = solid & ~_morph(solid, [1, 0], erode=True)
     area = np.bincount(lab.ravel(), minlength=n + 1)
     perim = np.bincount(lab[edge], minlength=n + 1)
     thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
@@ -503,7 +608,7 @@ def rescue_open_parts(
     for rr in range(r + 1, open_radius_cap + 1):
         o, q = open_radius_cap - rr, rr + 1
         dil = dist[o : H - o, o : W - o] <= rr * rr
-        lab_bg, n_bg = ndimage.label(~dil)
+        lab_bg, n_bg = ndimage.label(~dil, structure=CROSS)
         if n_bg <= 1:  # no hole: filling adds nothing
             continue
         filled = lab_bg != lab_bg[0, 0]
@@ -513,6 +618,41 @@ def rescue_open_parts(
             out[box] |= erode_disk(filled, rr)[q:-q, q:-q]
             return out
     return solid
+
+
+#: `_gabriel` looks at the pixels around each midpoint up to this half-length, px
+GABRIEL_WINDOW_PX = 6
+
+
+def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> np.ndarray:
+    """Per pair of dots ``a``, ``b`` ((k, 2) pixel indices of ``mask``, at most
+    ``length`` apart): no dot of ``mask`` lies strictly inside the circle that
+    has ``ab`` as its diameter.
+
+    The test of a k-d tree query (nearest dot to the midpoint at distance
+    ``>= |ab| / 2 - 1e-9``) in exact integers: ``|2c - a - b|^2 >= |b - a|^2``
+    for every dot ``c`` (both sides are integers; the tree's distances are the
+    correctly rounded square roots of a quarter of them, and two distinct
+    integers below 2^40 differ by far more than 1e-9 there).  Short chords
+    read the dots in a window around the midpoint; longer ones query a tree.
+    """
+    s2 = a + b  # twice the midpoint
+    y = ((b - a) ** 2).sum(axis=1)
+    if length > 2 * GABRIEL_WINDOW_PX:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(np.argwhere(mask)).query(0.5 * s2, k=1)
+        return dist >= 0.5 * np.sqrt(y) - 1e-9
+    h = math.ceil(length / 2) + 1
+    d = np.arange(-h, h + 1)
+    di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
+    ci = (s2[:, 0] // 2)[:, None] + di[None, :]
+    cj = (s2[:, 1] // 2)[:, None] + dj[None, :]
+    inside = (2 * ci - s2[:, :1]) ** 2 + (2 * cj - s2[:, 1:]) ** 2 < y[:, None]
+    inside &= (ci >= 0) & (ci < mask.shape[0]) & (cj >= 0) & (cj < mask.shape[1])
+    hit = np.zeros(inside.shape, bool)
+    hit[inside] = mask[ci[inside], cj[inside]]
+    return ~hit.any(axis=1)
 
 
 def bridge_chords(
@@ -560,7 +700,7 @@ def bridge_chords(
     if factor <= 0 or r < 1:
         return solid
     # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
-    edge = solid & ~ndimage.binary_erosion(solid, structure=np.ones((3, 3), bool))
+    edge = solid & ~_morph(solid, [1, 1], erode=True)  # the 3x3 square
     o = np.asarray(origin, dtype=np.int64)
     dots = np.argwhere(mask & edge) + o
     if len(dots) < 2:
@@ -570,10 +710,14 @@ def bridge_chords(
         return solid
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
     mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
-    dist, _ = cKDTree(np.argwhere(mask) + o).query(mid, k=1)
-    keep = dist >= half - 1e-9  # Gabriel: the two ends are the nearest dots to the midpoint
     mi = np.rint(mid).astype(np.int64) - o
-    keep &= ~solid[mi[:, 0], mi[:, 1]]
+    # the cheap tests first, each on the pairs the ones before kept (the same
+    # conjunction; most pairs' midpoints lie in the solid), the Gabriel test last
+    out_mid = ~solid[mi[:, 0], mi[:, 1]]
+    if not out_mid.any():
+        return solid
+    # the other tests on the pairs left (in their order)
+    pairs, pa, pb, mid, half = (x[out_mid] for x in (pairs, pa, pb, mid, half))
     d = pb - pa
     nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(2 * half, 1e-12)[:, None]
     sag = r - np.sqrt(np.maximum(r * r - half * half, 0.0))
@@ -584,10 +728,18 @@ def bridge_chords(
         ok = (pr[:, 0] >= 0) & (pr[:, 0] < solid.shape[0])
         ok &= (pr[:, 1] >= 0) & (pr[:, 1] < solid.shape[1])
         side[ok] |= solid[pr[ok, 0], pr[ok, 1]]
-    lab, area = component_areas(solid)
-    ia, ib = dots[pairs[:, 0]] - o, dots[pairs[:, 1]] - o
-    speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
-    keep &= (side & (sag >= min_sag)) | (speck < np.pi * r * r)
+    scallop = side & (sag >= min_sag)
+    rest = ~scallop
+    if rest.any():  # a chord across a gap: drawn when one end is a speck
+        lab, area = component_areas(solid)
+        ia, ib = dots[pairs[rest, 0]] - o, dots[pairs[rest, 1]] - o
+        speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
+        rest[rest] = speck < np.pi * r * r
+    keep = scallop | rest
+    if not keep.any():
+        return solid
+    # Gabriel: the two ends are the nearest dots to the midpoint
+    keep[keep] = _gabriel(mask, dots[pairs[keep, 0]] - o, dots[pairs[keep, 1]] - o, factor * r)
     if not keep.any():
         return solid
     a, b = pa[keep], pb[keep]
