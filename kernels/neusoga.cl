@@ -484,6 +484,219 @@ __kernel void k_sheet_plane8(SHEET_PARAMS, __global const int *sheet_ids,
             sheet_eval8(SHEET_ARGS, sheet_ids[j], u[iu], NEU_LD8(v + iv), inv_delta, n));
 }
 
+/* k_sheet_plane's values, one work-item per (u, sheet) column, evaluating H
+ * only where it is not a constant.  Along a column u is fixed, so are the
+ * edges of u's bin and their W_k (computed as in sheet_eval); an edge's
+ * argument s(v) = d(v) / delta, with d = c.x (y0 - v) + c.y (u - x0) and
+ * c.x > 0, is non-increasing in v in float32 too (every operation rounds
+ * monotonically), and v[] ascends.  So the samples split into three runs:
+ * s >= 1, where H(s) = 1 exactly and the term W_k H = W_k; -1 < s < 1, the
+ * transition, evaluated as sheet_eval does; s <= -1, where H = 0 exactly and
+ * the term (+-0) leaves the sum unchanged (it starts at +0 and never becomes
+ * -0).  The column is accumulated in place, edge after edge in bin order, so
+ * every sample gets the same float32 sum as sheet_eval: bit-identical.  The
+ * run bounds are found by bisection with the same float32 s. */
+NEU_INLINE float edge_s(float2 c, float4 p, float u, float v, float inv_delta)
+{
+    const float d = c.x * (p.y - v) + c.y * (u - p.x);
+    return d * inv_delta;
+}
+
+/* first index i in [lo, hi) with s(v[i]) < thr (or hi): s is non-increasing */
+NEU_INLINE int first_below(float2 c, float4 p, float u, __global const float *v, int lo, int hi,
+                           float thr, float inv_delta)
+{
+    while (lo < hi) {
+        const int mid = lo + ((hi - lo) >> 1);
+        if (edge_s(c, p, u, v[mid], inv_delta) >= thr)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+__kernel void k_sheet_columns(SHEET_PARAMS, __global const int *sheet_ids,
+                              __global const float *u, const int nu, __global const float *v,
+                              const int nv, const float inv_delta, const int n,
+                              __global float *out_plane)
+{
+    const int iu = get_global_id(0);
+    const int j = get_global_id(1);
+    if (iu >= nu)
+        return;
+    __global float *col = out_plane + ((size_t)j * nu + iu) * nv;
+    for (int i = 0; i < nv; ++i)
+        col[i] = 0.0f;
+    const float uu = u[iu];
+    const int b = sheet_ids[j] * nbins + u_bin(uu, nbins, bin_lo, bin_width);
+    const int j1 = bin_start[b + 1];
+    for (int jj = bin_start[b]; jj < j1; ++jj) {
+        const int e = bin_edges[jj];
+        const float4 p = edges[e];
+        const float W = H((uu - p.z) * inv_delta, n) - H((uu - p.x) * inv_delta, n);
+        if (W == 0.0f)
+            continue;
+        const float2 c = edge_nrm[e];
+        /* s >= 1 on [0, a); -1 < s < 1 on [a, z); s <= -1 on [z, nv) */
+        const int a = first_below(c, p, uu, v, 0, nv, 1.0f, inv_delta);
+        int lo = a, hi = nv;
+        while (lo < hi) {
+            const int mid = lo + ((hi - lo) >> 1);
+            if (edge_s(c, p, uu, v[mid], inv_delta) > -1.0f)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        for (int i = 0; i < a; ++i)
+            col[i] += W;
+        for (int i = a; i < lo; ++i)
+            col[i] += W * H(edge_s(c, p, uu, v[i], inv_delta), n);
+    }
+}
+
+/* ---- grid voxels with the constant cases tabulated ----------------------
+ * Where a voxel's three views are each exactly 0 or 1 the proto field is one
+ * of 8 values; where its three stack fields are, the median (vote) or the
+ * intersection chain is one of 8; where both are, the field is one of 64.
+ * k_consensus_table computes these values with the very functions the voxel
+ * kernels use (consensus8 and its parts, on lane-splatted inputs), and
+ * k_grid_voxels8s_* looks them up for 8-voxel rows whose inputs are
+ * lane-uniform and binary, computing the rest as grid_voxel8 does: the same
+ * float32 values bit for bit.  Table layout: [0, 64) the field for pattern
+ * (stack bits) * 8 + (view bits); [64, 72) proto by view bits; [72, 80) the
+ * stack part by stack bits; bits: side/x = 1, front/y = 2, top/z = 4. */
+#define NEU_TABLE_SIZE 80
+
+NEU_INLINE float8 neu_bit8(int bits, int b) { return (float8)((bits >> b) & 1 ? 1.0f : 0.0f); }
+
+NEU_INLINE float8 proto8(float8 side, float8 front, float8 top, float eps)
+{
+    return soft_min8(soft_min8(top, front, eps), side, eps);
+}
+
+NEU_INLINE float8 stackpart8(float8 fx, float8 fy, float8 fz, int mode, float eps)
+{
+    if (mode == MODE_INTERSECTION)
+        return soft_min8(soft_min8(fx, fy, eps), fz, eps);
+    return soft_median8(fx, fy, fz, eps);
+}
+
+/* global size 80: entry i of the table of `mode` */
+__kernel void k_consensus_table(const int mode, const float eps, __global float *out_table)
+{
+    const int i = get_global_id(0);
+    if (i >= NEU_TABLE_SIZE)
+        return;
+    float8 r;
+    if (i < 64) {
+        const int pv = i & 7, ps = i >> 3;
+        r = consensus8(neu_bit8(pv, 0), neu_bit8(pv, 1), neu_bit8(pv, 2), neu_bit8(ps, 0),
+                       neu_bit8(ps, 1), neu_bit8(ps, 2), mode, eps);
+    } else if (i < 72) {
+        const int pv = i - 64;
+        r = proto8(neu_bit8(pv, 0), neu_bit8(pv, 1), neu_bit8(pv, 2), eps);
+    } else {
+        const int ps = i - 72;
+        r = stackpart8(neu_bit8(ps, 0), neu_bit8(ps, 1), neu_bit8(ps, 2), mode, eps);
+    }
+    out_table[i] = r.s0;
+}
+
+/* bit b of the pattern when all 8 lanes of x are the same 0 or 1, else -1 (as -8) */
+NEU_INLINE int neu_and8(int8 m) /* and of the lanes; not all(): built-ins stay calls in PoCL */
+{
+    const int4 a = m.lo & m.hi;
+    const int2 c = a.lo & a.hi;
+    return c.x & c.y;
+}
+
+NEU_INLINE int neu_bin8(float8 x, int b)
+{
+    if (neu_and8(x == (float8)(0.0f)))
+        return 0;
+    if (neu_and8(x == (float8)(1.0f)))
+        return 1 << b;
+    return -8;
+}
+
+NEU_INLINE void grid_voxel8s(__global const float *plane_x, __global const float *plane_y,
+                             __global const float *plane_z, __global const int *slot_x,
+                             __global const int *slot_y, __global const int *slot_z,
+                             __global const float *wt_x, __global const float *wt_y,
+                             __global const float *wt_z, const int nx, const int ny,
+                             const int nz, const float eps, const int mode,
+                             __global const float *table, __global float *out_f)
+{
+    const int iz = 8 * get_global_id(0);
+    const int iy = get_global_id(1);
+    const int ix = get_global_id(2);
+    if (iz >= nz)
+        return;
+    const size_t sx = (size_t)ny * nz, sy = (size_t)nx * nz, sz = (size_t)nx * ny;
+    const size_t ox = (size_t)iy * nz + iz, oy = (size_t)ix * nz + iz, oz = (size_t)ix * ny + iy;
+    const size_t o = ((size_t)ix * ny + iy) * nz + iz;
+    int pv = -1, ps = -1;
+    float8 side, front, top, fx, fy, fz;
+    if (mode != MODE_INTERSECTION) {
+        side = NEU_LD8(plane_x + ox);
+        front = NEU_LD8(plane_y + oy);
+        top = (float8)(plane_z[oz]);
+        pv = neu_bin8(side, 0) + neu_bin8(front, 1) + neu_bin8(top, 2);
+    }
+    if (mode != MODE_HULL) {
+        fx = blend_row8(plane_x, slot_x, wt_x, ix, sx, ox);
+        fy = blend_row8(plane_y, slot_y, wt_y, iy, sy, oy);
+        fz = (float8)(blend(plane_z, slot_z, wt_z, iz, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 1, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 2, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 3, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 4, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 5, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 6, sz, oz),
+                      blend(plane_z, slot_z, wt_z, iz + 7, sz, oz));
+        ps = neu_bin8(fx, 0) + neu_bin8(fy, 1) + neu_bin8(fz, 2);
+    }
+#ifdef NEU_NOSKIP
+    pv = -1; ps = -1;
+#endif
+    if (mode == MODE_HULL) {
+        if (pv >= 0)
+            NEU_ST8(out_f + o, (float8)(table[64 + pv]));
+        else
+            NEU_ST8(out_f + o, proto8(side, front, top, eps));
+    } else if (mode == MODE_INTERSECTION) {
+        if (ps >= 0)
+            NEU_ST8(out_f + o, (float8)(table[72 + ps]));
+        else
+            NEU_ST8(out_f + o, stackpart8(fx, fy, fz, mode, eps));
+    } else if (pv >= 0 && ps >= 0) {
+        NEU_ST8(out_f + o, (float8)(table[ps * 8 + pv]));
+    } else if (pv >= 0) {
+        NEU_ST8(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), (float8)(table[64 + pv]), eps));
+    } else if (ps >= 0) {
+        NEU_ST8(out_f + o, soft_min8((float8)(table[72 + ps]), proto8(side, front, top, eps), eps));
+    } else {
+        NEU_ST8(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), proto8(side, front, top, eps), eps));
+    }
+}
+
+#define GRID_VOXELS_SKIP_KERNEL(NAME, MODE)                                                   \
+    __kernel void NAME(__global const float *plane_x, __global const float *plane_y,          \
+                       __global const float *plane_z, __global const int *slot_x,             \
+                       __global const int *slot_y, __global const int *slot_z,                \
+                       __global const float *wt_x, __global const float *wt_y,                \
+                       __global const float *wt_z, const int nx, const int ny, const int nz,  \
+                       const float eps, __global const float *table, __global float *out_f)   \
+    {                                                                                         \
+        grid_voxel8s(plane_x, plane_y, plane_z, slot_x, slot_y, slot_z, wt_x, wt_y, wt_z, nx, \
+                     ny, nz, eps, MODE, table, out_f);                                        \
+    }
+
+GRID_VOXELS_SKIP_KERNEL(k_grid_voxels8s_hull, MODE_HULL)
+GRID_VOXELS_SKIP_KERNEL(k_grid_voxels8s_intersection, MODE_INTERSECTION)
+GRID_VOXELS_SKIP_KERNEL(k_grid_voxels8s_vote, MODE_VOTE)
+
 #define GRID_VOXELS_KERNEL(NAME, BODY, MODE, PARTS)                                       \
     __kernel void NAME(__global const float *plane_x, __global const float *plane_y,      \
                        __global const float *plane_z, __global const int *slot_x,         \

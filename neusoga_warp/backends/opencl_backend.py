@@ -65,6 +65,8 @@ POINT_CHUNK = 1 << 20
 #: scalar ones (measured on PoCL pthread, see the module docstring).
 GRID_LOCAL_SIZE: int | None = None
 SCALAR_LOCAL_SIZE = 32
+#: entries of the constant-case table of the skipping voxel kernels (neusoga.cl)
+TABLE_SIZE = 80
 
 _LOCK = threading.Lock()
 _CONTEXTS: dict[tuple[int, int], object] = {}
@@ -277,7 +279,9 @@ class OpenCLBackend(KernelBackend):
     #: N = 32 with K = 64).  Parts mode: Backend multiplies this by 7.
     working_bytes_per_voxel = 32
 
-    def __init__(self, device: str | None = None, *, build_options: tuple[str, ...] = ()):
+    def __init__(
+        self, device: str | None = None, *, build_options: tuple[str, ...] = (), skip: bool = True
+    ):
         cl = _import_cl()
         self._cl = cl
         pi, di, dev = _select(cl, device)
@@ -292,7 +296,10 @@ class OpenCLBackend(KernelBackend):
         self.grid_local_size = GRID_LOCAL_SIZE
         # the float8 grid kernels cast pointers to float8: need 32-byte aligned buffers
         self.vectorize = int(dev.mem_base_addr_align) >= 256
+        #: grids: skip the constant runs (bit-identical; False: the plain kernels)
+        self.skip = bool(skip)
         self._kernels = {}
+        self._tables = {}
 
     @property
     def label(self) -> str:
@@ -535,6 +542,24 @@ class OpenCLBackend(KernelBackend):
         d["field"] = field
         return d
 
+    def _table(self, mode: str, eps: float):
+        """The device buffer of ``k_consensus_table`` for (mode, eps), made once."""
+        key = (mode, float(np.float32(eps)))
+        buf = self._tables.get(key)
+        if buf is None:
+            from ..reference.consensus import CONSENSUS_CODES
+
+            buf = self._out(4 * TABLE_SIZE)
+            self._run(
+                "k_consensus_table",
+                (TABLE_SIZE,),
+                np.int32(CONSENSUS_CODES[mode]),
+                np.float32(eps),
+                buf,
+            )
+            self._tables[key] = buf
+        return buf
+
     def _max_block_voxels(self, grid: GridSpec, parts: bool) -> int:
         """No buffer may exceed CL_DEVICE_MAX_MEM_ALLOC_SIZE (parts: six volumes in one)."""
         return self.max_alloc // (4 * (6 if parts else 1))
@@ -556,10 +581,14 @@ class OpenCLBackend(KernelBackend):
             ua, va = plane_axes(a)
             nu, nv = bp.grid.shape[ua], bp.grid.shape[va]
             plane = self._out(4 * len(ap.slot_sheet) * nu * nv)
-            vec = self.vectorize and nv % 8 == 0
-            gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ap.slot_sheet)), vec)
+            if self.skip:  # a work-item per column, H only in the transitions
+                kname, gs, ls = "k_sheet_columns", (nu, len(ap.slot_sheet)), None
+            else:
+                vec = self.vectorize and nv % 8 == 0
+                gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ap.slot_sheet)), vec)
+                kname = "k_sheet_plane8" if vec else "k_sheet_plane"
             self._run(
-                "k_sheet_plane8" if vec else "k_sheet_plane",
+                kname,
                 gs,
                 *sh.args,
                 self._buf(ap.slot_sheet),
@@ -578,6 +607,23 @@ class OpenCLBackend(KernelBackend):
         field, out = self._host_out(bp.grid.shape)
         extra, outp = self._host_out((6, *bp.grid.shape)) if parts else (None, self._out(4))
         vec = self.vectorize and nz % 8 == 0
+        if self.skip and vec and not parts:
+            gs, ls = self._lsize((nz // 8, ny, nx), vec)
+            self._run(
+                "k_grid_voxels8s_" + mode,
+                gs,
+                *planes,
+                *slots,
+                *wts,
+                np.int32(nx),
+                np.int32(ny),
+                np.int32(nz),
+                np.float32(eps),
+                self._table(mode, eps),
+                out,
+                lsize=ls,
+            )
+            return self._sync(field, out)
         gs, ls = self._lsize((nz // 8 if vec else nz, ny, nx), vec)
         kname = ("k_grid_voxels8_" if vec else "k_grid_voxels_") + mode
         kname += "_parts" if parts else ""
