@@ -332,6 +332,77 @@ def sheet_planes_kernel(
             )
 
 
+@wp.func
+def edge_s(c: wp.vec2, ed: wp.vec4, u: float, v: float, inv_delta: float) -> float:
+    """d_k(u, v) / delta, the argument `edge_height` gives H (the same float32 operations)."""
+    d = c[0] * (ed[1] - v) + c[1] * (u - ed[0])
+    return d * inv_delta
+
+
+@wp.kernel
+def sheet_columns_kernel(
+    sheets: SheetSet,
+    slot_sheet: wp.array(dtype=wp.int32),
+    us: wp.array(dtype=float),
+    vs: wp.array(dtype=float),
+    offset: int,
+    out_planes: wp.array(dtype=float),
+):
+    """`sheet_planes_kernel`'s values (CPU layout: a thread per (slot, iu) column), H only
+    where it is not constant.
+
+    Along a column the edges of u's bin and their W_k(u) are fixed.  An edge's
+    s(v) = d(v) / delta with d = nrm.x (y0 - v) + nrm.y (u - x0), nrm.x > 0, is
+    non-increasing in v in float32 too (each operation rounds monotonically) and
+    ``vs`` ascends, so the column splits into three runs found by bisection on
+    that same float32 s: s >= 1, where H = 1 exactly and the term is W_k; the
+    transition -1 < s < 1, evaluated as `sheet_planes_kernel` does; s <= -1,
+    where H = 0 exactly and the term (+-0) leaves the sum as it is (it starts
+    at +0 and never becomes -0).  Terms are added in edge order per sample, so
+    every value is bit-identical to `sheet_planes_kernel`'s.
+    """
+    t = wp.tid() + offset
+    nu = us.shape[0]
+    nv = vs.shape[0]
+    iu = t % nu
+    slot = t // nu
+    base = (slot * nu + iu) * nv
+    for iv in range(nv):
+        out_planes[base + iv] = 0.0
+    u = us[iu]
+    inv_delta = sheets.inv_delta
+    cell = u_bin(sheets, slot_sheet[slot], u)
+    for i in range(sheets.bin_start[cell], sheets.bin_start[cell + 1]):
+        e = sheets.bin_edges[i]
+        ed = sheets.edges[e]
+        w = edge_window(sheets, ed, u)
+        if w == 0.0:
+            continue
+        c_e = sheets.edge_nrm[e]
+        lo = int(0)
+        hi = int(nv)
+        while lo < hi:  # first sample with s < 1
+            mid = lo + (hi - lo) // 2
+            if edge_s(c_e, ed, u, vs[mid], inv_delta) >= 1.0:
+                lo = mid + 1
+            else:
+                hi = mid
+        a = int(lo)
+        hi = int(nv)
+        while lo < hi:  # first sample with s <= -1
+            mid = lo + (hi - lo) // 2
+            if edge_s(c_e, ed, u, vs[mid], inv_delta) > -1.0:
+                lo = mid + 1
+            else:
+                hi = mid
+        for iv in range(a):
+            out_planes[base + iv] = out_planes[base + iv] + w
+        for iv in range(a, lo):
+            out_planes[base + iv] = out_planes[base + iv] + w * compute_transition(
+                edge_s(c_e, ed, u, vs[iv], inv_delta), sheets.n
+            )
+
+
 @wp.struct
 class GridPlanes:
     """Planes of one block and the PSPS taps of every w sample (`plan.AxisPlan`).
@@ -438,6 +509,26 @@ def point_parts(sheets: SheetSet, stacks: StackSet, p: wp.vec3, with_stacks: boo
     return r
 
 
+@wp.func
+def proto_part(r: Parts, eps: float) -> float:
+    return combine_min(combine_min(r.top, r.front, eps), r.side, eps)
+
+
+@wp.func
+def binary_bit(x: float, bit: int) -> int:
+    """``bit`` where x is exactly 1, 0 where it is exactly 0, else -8 (the pattern sum < 0)."""
+    r = int(-8)
+    if x == 0.0:
+        r = 0
+    elif x == 1.0:
+        r = bit
+    return r
+
+
+#: entries of a mode's constant-case table (`make_mode_kernels`, ``table``)
+TABLE_SIZE = 80
+
+
 def make_mode_kernels(mode: int) -> dict:
     """The per-point, grid and parts kernels of one consensus mode (SPEC 7), ``mode`` static."""
     stacks = mode != MODE_HULL
@@ -450,6 +541,78 @@ def make_mode_kernels(mode: int) -> dict:
         if wp.static(mode == MODE_HULL):
             return proto
         return combine_min(combine_median(r.fx, r.fy, r.fz, eps), proto, eps)
+
+    @wp.func
+    def stack_part(r: Parts, eps: float) -> float:
+        """The stack term of `combine`: the intersection chain, or the vote's median."""
+        if wp.static(mode == MODE_INTERSECTION):
+            return combine_min(combine_min(r.fx, r.fy, eps), r.fz, eps)
+        return combine_median(r.fx, r.fy, r.fz, eps)
+
+    @wp.kernel
+    def table_kernel(eps: float, out_table: wp.array(dtype=float)):
+        """The constant cases of `combine` with the same functions, on runtime inputs:
+        [0, 64) the field at views / stacks exactly 0 or 1, index (stack bits) * 8 +
+        (view bits); [64, 72) proto by view bits; [72, 80) `stack_part` by stack bits.
+        Bits: side / x 1, front / y 2, top / z 4."""
+        i = wp.tid()
+        pv = i % 8
+        ps = (i // 8) % 8
+        if i >= 64:
+            pv = (i - 64) % 8
+            ps = (i - 72) % 8
+        r = Parts()
+        r.side = float(pv % 2)
+        r.front = float((pv // 2) % 2)
+        r.top = float(pv // 4)
+        r.fx = float(ps % 2)
+        r.fy = float((ps // 2) % 2)
+        r.fz = float(ps // 4)
+        v = float(0.0)
+        if i < 64:
+            v = combine(r, eps)
+        elif i < 72:
+            v = proto_part(r, eps)
+        else:
+            v = stack_part(r, eps)
+        out_table[i] = v
+
+    @wp.func
+    def combine_table(r: Parts, table: wp.array(dtype=float), eps: float) -> float:
+        """`combine`, its constant cases looked up in ``table`` (the same values)."""
+        pv = int(-1)
+        ps = int(-1)
+        if wp.static(mode != MODE_INTERSECTION):
+            pv = binary_bit(r.side, 1) + binary_bit(r.front, 2) + binary_bit(r.top, 4)
+        if wp.static(mode != MODE_HULL):
+            ps = binary_bit(r.fx, 1) + binary_bit(r.fy, 2) + binary_bit(r.fz, 4)
+        v = float(0.0)
+        if wp.static(mode == MODE_HULL):
+            if pv >= 0:
+                v = table[64 + pv]
+            else:
+                v = proto_part(r, eps)
+        elif wp.static(mode == MODE_INTERSECTION):
+            if ps >= 0:
+                v = table[72 + ps]
+            else:
+                v = stack_part(r, eps)
+        else:
+            if pv >= 0 and ps >= 0:
+                v = table[ps * 8 + pv]
+            else:
+                p = float(0.0)
+                if pv >= 0:
+                    p = table[64 + pv]
+                else:
+                    p = proto_part(r, eps)
+                m = float(0.0)
+                if ps >= 0:
+                    m = table[72 + ps]
+                else:
+                    m = stack_part(r, eps)
+                v = combine_min(m, p, eps)
+        return v
 
     @wp.kernel
     def points_kernel(
@@ -496,6 +659,28 @@ def make_mode_kernels(mode: int) -> dict:
         rt = row_taps(gp, i, j)
         for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
             out_field[row * gp.nz + l] = combine(voxel_parts(gp, rt, l, wp.static(stacks)), eps)
+
+    @wp.kernel
+    def grid_table_kernel(
+        gp: GridPlanes,
+        table: wp.array(dtype=float),
+        offset: int,
+        eps: float,
+        out_field: wp.array(dtype=float),
+    ):
+        """`grid_kernel` with `combine_table`: the same values, constant cases looked up."""
+        t = wp.tid() + offset
+        nchunk = (gp.nz + gp.zchunk - 1) // gp.zchunk
+        c = t % nchunk
+        row = t // nchunk
+        j = row % gp.ny
+        i = row // gp.ny
+        l0 = c * gp.zchunk
+        rt = row_taps(gp, i, j)
+        for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
+            out_field[row * gp.nz + l] = combine_table(
+                voxel_parts(gp, rt, l, wp.static(stacks)), table, eps
+            )
 
     @wp.kernel
     def grid_parts_kernel(
@@ -545,6 +730,8 @@ def make_mode_kernels(mode: int) -> dict:
         "points": points_kernel,
         "points_parts": points_parts_kernel,
         "grid": grid_kernel,
+        "grid_table": grid_table_kernel,
+        "table": table_kernel,
         "grid_parts": grid_parts_kernel,
         "grid_direct": grid_direct_kernel,
     }

@@ -280,7 +280,11 @@ class OpenCLBackend(KernelBackend):
     working_bytes_per_voxel = 32
 
     def __init__(
-        self, device: str | None = None, *, build_options: tuple[str, ...] = (), skip: bool = True
+        self,
+        device: str | None = None,
+        *,
+        build_options: tuple[str, ...] = (),
+        skip: bool | None = None,
     ):
         cl = _import_cl()
         self._cl = cl
@@ -296,8 +300,9 @@ class OpenCLBackend(KernelBackend):
         self.grid_local_size = GRID_LOCAL_SIZE
         # the float8 grid kernels cast pointers to float8: need 32-byte aligned buffers
         self.vectorize = int(dev.mem_base_addr_align) >= 256
-        #: grids: skip the constant runs (bit-identical; False: the plain kernels)
-        self.skip = bool(skip)
+        #: grids: the kernels that skip constant runs and cases (bit-identical to the
+        #: plain ones); default on CPU devices (a work-item per plane column)
+        self.skip = _type_name(cl, dev) == "cpu" if skip is None else bool(skip)
         self._kernels = {}
         self._tables = {}
 

@@ -218,6 +218,7 @@ class WarpBackend(KernelBackend):
         threads: int | None = None,
         grid_path: str = "separable",
         verbose: bool = False,
+        skip: bool = True,
     ):
         if grid_path not in ("separable", "direct"):
             raise NeusogaError(f"grid_path must be 'separable' or 'direct', got {grid_path!r}")
@@ -230,6 +231,10 @@ class WarpBackend(KernelBackend):
         self.cache_dir = wp.config.kernel_cache_dir
         self.verbose = verbose
         self.grid_path = grid_path
+        #: grids on the CPU: skip the constant runs and cases (bit-identical; False: the
+        #: plain kernels)
+        self.skip = bool(skip)
+        self._tables: dict = {}
         self._wp = wp
         self._dev = wp.get_device(alias)
         self.threads = _thread_count(threads) if self._dev.is_cpu else 1
@@ -463,6 +468,15 @@ class WarpBackend(KernelBackend):
         vchunk = nv if self._dev.is_cpu else 1
         total = len(ap.slot_sheet) * nu * ((nv + vchunk - 1) // vchunk)
         us, vs = coords[ua], coords[va]
+        if self._dev.is_cpu and self.skip:  # a thread per column, H only in the transitions
+            self._launch(
+                wf.sheet_columns_kernel,
+                total,
+                lambda o: [ss, slots_d, us, vs, o],
+                [planes],
+                cost=max(1, nv // 8),
+            )
+            return planes, self._to_device(ap.slot, wp.vec2i), self._to_device(ap.weight, wp.vec2)
         self._launch(
             wf.sheet_planes_kernel,
             total,
@@ -471,6 +485,18 @@ class WarpBackend(KernelBackend):
             cost=vchunk,
         )
         return planes, self._to_device(ap.slot, wp.vec2i), self._to_device(ap.weight, wp.vec2)
+
+    def _table(self, mode: str, eps: float):
+        """The constant-case table of a mode's ``table`` kernel for (mode, eps), made once."""
+        key = (mode, float(np.float32(eps)))
+        tab = self._tables.get(key)
+        if tab is None:
+            wf, wp = self.kernels, self._wp
+            tab = wp.empty(wf.TABLE_SIZE, dtype=wp.float32, device=self._dev)
+            k = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]["table"]
+            wp.launch(k, dim=wf.TABLE_SIZE, inputs=[float(eps)], outputs=[tab], device=self._dev)
+            self._tables[key] = tab
+        return tab
 
     def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
         wf, wp = self.kernels, self._wp
@@ -486,6 +512,12 @@ class WarpBackend(KernelBackend):
         threads = nx * ny * ((nz + gp.zchunk - 1) // gp.zchunk)
         ks = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]
         size = bp.grid.size
+        if not parts and self._dev.is_cpu and self.skip:
+            table = self._table(mode, eps)
+            res = self._run(
+                ks["grid_table"], threads, lambda o: [gp, table, o, eps], (size,), gp.zchunk
+            )
+            return res.reshape(bp.grid.shape)
         if not parts:
             res = self._run(ks["grid"], threads, lambda o: [gp, o, eps], (size,), gp.zchunk)
             return res.reshape(bp.grid.shape)
