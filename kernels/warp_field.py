@@ -509,24 +509,115 @@ def point_parts(sheets: SheetSet, stacks: StackSet, p: wp.vec3, with_stacks: boo
     return r
 
 
-@wp.func
-def proto_part(r: Parts, eps: float) -> float:
-    return combine_min(combine_min(r.top, r.front, eps), r.side, eps)
+# -- the CPU voxel rows as native C++ --------------------------------------------
+# Warp's array accesses wrap negative indices (a select per access), which keeps
+# clang from vectorizing a voxel loop written in Warp; this native function runs
+# one (i, j) row of `grid_kernel` over raw pointers, its loop branch-free, so that
+# clang vectorizes it.  Every voxel gets the float32 operations of `voxel_parts` +
+# `combine`, in the same order (S_abs as a (x^2 (1 - x/3) + 1/3), x = |d| (1/a);
+# softMin / softMax as 0.5 ((x + y) -+ S_abs)), and no contraction into FMA
+# (the pragma; Warp's own code does not contract either): bit-identical results
+# (tests/test_field_skip.py).  CPU only: under CUDA the body is empty (the CUDA
+# path uses `grid_kernel`).
+_ROW_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+{
+#pragma clang fp contract(off)
+    const float a = eps;
+    const float inva = 1.0f / a;
+    const float third = 1.0f / 3.0f;
+    auto sabs = [&](float d) {
+        const float ad = d < 0.0f ? -d : d;
+        const float x = ad * inva;
+        const float in = a * (x * x * (1.0f - x * third) + third);
+        return ad < a ? in : ad;
+    };
+    auto smin = [&](float x, float y) { return 0.5f * (x + y - sabs(x - y)); };
+    auto smax = [&](float x, float y) { return 0.5f * (x + y + sabs(x - y)); };
+    const float* __restrict__ side = planes_x.data + at_x;
+    const float* __restrict__ front = planes_y.data + at_y;
+    const float* __restrict__ px0 = planes_x.data + x0;
+    const float* __restrict__ px1 = planes_x.data + x1;
+    const float* __restrict__ py0 = planes_y.data + y0;
+    const float* __restrict__ py1 = planes_y.data + y1;
+    const float* __restrict__ pz = planes_z.data + at_z;
+    const int* __restrict__ sz = reinterpret_cast<const int*>(slots_z.data);
+    const float* __restrict__ wz = reinterpret_cast<const float*>(weights_z.data);
+    float* __restrict__ out = out_field.data + o0;
+    float fzb[64];
+    for (int c0 = 0; c0 < nz; c0 += 64) {
+        const int cn = nz - c0 < 64 ? nz - c0 : 64;
+        if (MODE != HULL) {
+            for (int k = 0; k < cn; ++k) {
+                const int l = c0 + k;
+                const float z0 = pz[(long long)sz[2 * l] * nxy];
+                const float t0 = wz[2 * l] * z0;
+                const float t1 = wz[2 * l + 1] * pz[(long long)sz[2 * l + 1] * nxy];
+                fzb[k] = t0 + t1;
+            }
+        }
+        for (int k = 0; k < cn; ++k) {
+            const int l = c0 + k;
+            float v;
+            if (MODE == HULL) {
+                v = smin(smin(top, front[l]), side[l]);
+            } else {
+                const float ax0 = bx0 * px0[l], ax1 = bx1 * px1[l];
+                const float fx = ax0 + ax1;
+                const float ay0 = by0 * py0[l], ay1 = by1 * py1[l];
+                const float fy = ay0 + ay1;
+                const float fz = fzb[k];
+                if (MODE == INTER) {
+                    v = smin(smin(fx, fy), fz);
+                } else {
+                    const float proto = smin(smin(top, front[l]), side[l]);
+                    const float med = smax(smin(fx, fy), smin(smax(fx, fy), fz));
+                    v = smin(med, proto);
+                }
+            }
+            out[l] = v;
+        }
+    }
+}
+#endif
+"""
 
 
-@wp.func
-def binary_bit(x: float, bit: int) -> int:
-    """``bit`` where x is exactly 1, 0 where it is exactly 0, else -8 (the pattern sum < 0)."""
-    r = int(-8)
-    if x == 0.0:
-        r = 0
-    elif x == 1.0:
-        r = bit
-    return r
+def _row_native(mode: int):
+    """The native row function of one consensus mode (``MODE`` a compile-time constant)."""
+    snippet = (
+        f"    const int MODE = {int(mode)}, HULL = {MODE_HULL}, INTER = {MODE_INTERSECTION};\n"
+        + _ROW_SNIPPET
+    )
 
+    def grid_row_native(
+        planes_x: wp.array(dtype=float),
+        planes_y: wp.array(dtype=float),
+        planes_z: wp.array(dtype=float),
+        slots_z: wp.array(dtype=wp.vec2i),
+        weights_z: wp.array(dtype=wp.vec2),
+        at_x: int,
+        at_y: int,
+        at_z: int,
+        x0: int,
+        x1: int,
+        y0: int,
+        y1: int,
+        bx0: float,
+        bx1: float,
+        by0: float,
+        by1: float,
+        top: float,
+        nxy: int,
+        nz: int,
+        o0: int,
+        eps: float,
+        out_field: wp.array(dtype=float),
+    ): ...
 
-#: entries of a mode's constant-case table (`make_mode_kernels`, ``table``)
-TABLE_SIZE = 80
+    # one distinct native function per mode
+    grid_row_native.__name__ = grid_row_native.__qualname__ = f"grid_row_native_{int(mode)}"
+    return wp.func_native(snippet)(grid_row_native)
 
 
 def make_mode_kernels(mode: int) -> dict:
@@ -541,78 +632,6 @@ def make_mode_kernels(mode: int) -> dict:
         if wp.static(mode == MODE_HULL):
             return proto
         return combine_min(combine_median(r.fx, r.fy, r.fz, eps), proto, eps)
-
-    @wp.func
-    def stack_part(r: Parts, eps: float) -> float:
-        """The stack term of `combine`: the intersection chain, or the vote's median."""
-        if wp.static(mode == MODE_INTERSECTION):
-            return combine_min(combine_min(r.fx, r.fy, eps), r.fz, eps)
-        return combine_median(r.fx, r.fy, r.fz, eps)
-
-    @wp.kernel
-    def table_kernel(eps: float, out_table: wp.array(dtype=float)):
-        """The constant cases of `combine` with the same functions, on runtime inputs:
-        [0, 64) the field at views / stacks exactly 0 or 1, index (stack bits) * 8 +
-        (view bits); [64, 72) proto by view bits; [72, 80) `stack_part` by stack bits.
-        Bits: side / x 1, front / y 2, top / z 4."""
-        i = wp.tid()
-        pv = i % 8
-        ps = (i // 8) % 8
-        if i >= 64:
-            pv = (i - 64) % 8
-            ps = (i - 72) % 8
-        r = Parts()
-        r.side = float(pv % 2)
-        r.front = float((pv // 2) % 2)
-        r.top = float(pv // 4)
-        r.fx = float(ps % 2)
-        r.fy = float((ps // 2) % 2)
-        r.fz = float(ps // 4)
-        v = float(0.0)
-        if i < 64:
-            v = combine(r, eps)
-        elif i < 72:
-            v = proto_part(r, eps)
-        else:
-            v = stack_part(r, eps)
-        out_table[i] = v
-
-    @wp.func
-    def combine_table(r: Parts, table: wp.array(dtype=float), eps: float) -> float:
-        """`combine`, its constant cases looked up in ``table`` (the same values)."""
-        pv = int(-1)
-        ps = int(-1)
-        if wp.static(mode != MODE_INTERSECTION):
-            pv = binary_bit(r.side, 1) + binary_bit(r.front, 2) + binary_bit(r.top, 4)
-        if wp.static(mode != MODE_HULL):
-            ps = binary_bit(r.fx, 1) + binary_bit(r.fy, 2) + binary_bit(r.fz, 4)
-        v = float(0.0)
-        if wp.static(mode == MODE_HULL):
-            if pv >= 0:
-                v = table[64 + pv]
-            else:
-                v = proto_part(r, eps)
-        elif wp.static(mode == MODE_INTERSECTION):
-            if ps >= 0:
-                v = table[72 + ps]
-            else:
-                v = stack_part(r, eps)
-        else:
-            if pv >= 0 and ps >= 0:
-                v = table[ps * 8 + pv]
-            else:
-                p = float(0.0)
-                if pv >= 0:
-                    p = table[64 + pv]
-                else:
-                    p = proto_part(r, eps)
-                m = float(0.0)
-                if ps >= 0:
-                    m = table[72 + ps]
-                else:
-                    m = stack_part(r, eps)
-                v = combine_min(m, p, eps)
-        return v
 
     @wp.kernel
     def points_kernel(
@@ -660,27 +679,39 @@ def make_mode_kernels(mode: int) -> dict:
         for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
             out_field[row * gp.nz + l] = combine(voxel_parts(gp, rt, l, wp.static(stacks)), eps)
 
+    row_native = _row_native(mode)
+
     @wp.kernel
-    def grid_table_kernel(
-        gp: GridPlanes,
-        table: wp.array(dtype=float),
-        offset: int,
-        eps: float,
-        out_field: wp.array(dtype=float),
-    ):
-        """`grid_kernel` with `combine_table`: the same values, constant cases looked up."""
-        t = wp.tid() + offset
-        nchunk = (gp.nz + gp.zchunk - 1) // gp.zchunk
-        c = t % nchunk
-        row = t // nchunk
+    def grid_rows_kernel(gp: GridPlanes, offset: int, eps: float, out_field: wp.array(dtype=float)):
+        """`grid_kernel` on the CPU (a thread per row), the row in native code (above)."""
+        row = wp.tid() + offset
         j = row % gp.ny
         i = row // gp.ny
-        l0 = c * gp.zchunk
         rt = row_taps(gp, i, j)
-        for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
-            out_field[row * gp.nz + l] = combine_table(
-                voxel_parts(gp, rt, l, wp.static(stacks)), table, eps
-            )
+        row_native(
+            gp.planes_x,
+            gp.planes_y,
+            gp.planes_z,
+            gp.slots_z,
+            gp.weights_z,
+            rt.at_x,
+            rt.at_y,
+            rt.at_z,
+            rt.x0,
+            rt.x1,
+            rt.y0,
+            rt.y1,
+            rt.bx[0],
+            rt.bx[1],
+            rt.by[0],
+            rt.by[1],
+            rt.top,
+            gp.nx * gp.ny,
+            gp.nz,
+            row * gp.nz,
+            eps,
+            out_field,
+        )
 
     @wp.kernel
     def grid_parts_kernel(
@@ -730,8 +761,7 @@ def make_mode_kernels(mode: int) -> dict:
         "points": points_kernel,
         "points_parts": points_parts_kernel,
         "grid": grid_kernel,
-        "grid_table": grid_table_kernel,
-        "table": table_kernel,
+        "grid_rows": grid_rows_kernel,
         "grid_parts": grid_parts_kernel,
         "grid_direct": grid_direct_kernel,
     }

@@ -6,9 +6,11 @@ constant work (``skip=True``, the default there):
 * plane columns (``k_sheet_columns`` / ``sheet_columns_kernel``) evaluate H
   only in each edge's transition run and add W_k (H = 1 exactly) or nothing
   (H = 0 exactly) elsewhere;
-* voxels whose views / stack fields are exactly 0 or 1 take their field from a
-  table the same float32 functions computed (``k_grid_voxels8s_*`` /
-  ``grid_table``).
+* OpenCL: voxels whose views / stack fields are exactly 0 or 1 take their
+  field from a table the same float32 functions computed
+  (``k_grid_voxels8s_*``);
+* Warp CPU: voxel rows run in native C++ that clang vectorizes
+  (``grid_rows``), the same float32 operations without FMA contraction.
 
 Every float32 operation a computed value goes through is the one the plain
 kernels (``skip=False``) do, in the same order, and a skipped one provably
@@ -122,7 +124,8 @@ def test_skip_matches_plain_fixture_models_and_parts(backend_id, name):
 def test_skip_paths_are_taken(backend_id):
     """Not vacuous: on the bunny at 64^3 most plane samples and many voxels are
     in the constant cases the skipping kernels shortcut (views and stacks
-    exactly 0 or 1), and those voxels carry the tabulated values."""
+    exactly 0 or 1: constant column runs; OpenCL's table), and those voxels
+    carry at most the 64 tabulated values."""
     plain, _ = backend_pair(backend_id)
     model = real_model("bunny.ply")
     parts = plain.evaluate_grid(model, GridSpec.cube(64), consensus="vote", parts=True)

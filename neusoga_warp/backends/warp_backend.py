@@ -231,10 +231,9 @@ class WarpBackend(KernelBackend):
         self.cache_dir = wp.config.kernel_cache_dir
         self.verbose = verbose
         self.grid_path = grid_path
-        #: grids on the CPU: skip the constant runs and cases (bit-identical; False: the
-        #: plain kernels)
+        #: grids on the CPU: plane columns that skip H's constant runs and voxel rows in
+        #: native code (bit-identical; False: the plain kernels)
         self.skip = bool(skip)
-        self._tables: dict = {}
         self._wp = wp
         self._dev = wp.get_device(alias)
         self.threads = _thread_count(threads) if self._dev.is_cpu else 1
@@ -486,18 +485,6 @@ class WarpBackend(KernelBackend):
         )
         return planes, self._to_device(ap.slot, wp.vec2i), self._to_device(ap.weight, wp.vec2)
 
-    def _table(self, mode: str, eps: float):
-        """The constant-case table of a mode's ``table`` kernel for (mode, eps), made once."""
-        key = (mode, float(np.float32(eps)))
-        tab = self._tables.get(key)
-        if tab is None:
-            wf, wp = self.kernels, self._wp
-            tab = wp.empty(wf.TABLE_SIZE, dtype=wp.float32, device=self._dev)
-            k = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]["table"]
-            wp.launch(k, dim=wf.TABLE_SIZE, inputs=[float(eps)], outputs=[tab], device=self._dev)
-            self._tables[key] = tab
-        return tab
-
     def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
         wf, wp = self.kernels, self._wp
         ss, _st = dev
@@ -512,11 +499,8 @@ class WarpBackend(KernelBackend):
         threads = nx * ny * ((nz + gp.zchunk - 1) // gp.zchunk)
         ks = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]
         size = bp.grid.size
-        if not parts and self._dev.is_cpu and self.skip:
-            table = self._table(mode, eps)
-            res = self._run(
-                ks["grid_table"], threads, lambda o: [gp, table, o, eps], (size,), gp.zchunk
-            )
+        if not parts and self._dev.is_cpu and self.skip:  # rows in native code
+            res = self._run(ks["grid_rows"], nx * ny, lambda o: [gp, o, eps], (size,), nz)
             return res.reshape(bp.grid.shape)
         if not parts:
             res = self._run(ks["grid"], threads, lambda o: [gp, o, eps], (size,), gp.zchunk)
