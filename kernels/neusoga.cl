@@ -620,6 +620,11 @@ NEU_INLINE int neu_bin8(float8 x, int b)
     return -8;
 }
 
+/* the output may be any caller's float32 volume, written in place (USE_HOST_PTR):
+ * store 8 floats with 4-byte alignment only (vstore8 would stay a call in PoCL) */
+typedef float8 __attribute__((aligned(4))) neu_ufloat8;
+#define NEU_ST8U(ptr, x) (*(__global neu_ufloat8 *)(ptr) = (x))
+
 NEU_INLINE void grid_voxel8s(__global const float *plane_x, __global const float *plane_y,
                              __global const float *plane_z, __global const int *slot_x,
                              __global const int *slot_y, __global const int *slot_z,
@@ -662,22 +667,22 @@ NEU_INLINE void grid_voxel8s(__global const float *plane_x, __global const float
 #endif
     if (mode == MODE_HULL) {
         if (pv >= 0)
-            NEU_ST8(out_f + o, (float8)(table[64 + pv]));
+            NEU_ST8U(out_f + o, (float8)(table[64 + pv]));
         else
-            NEU_ST8(out_f + o, proto8(side, front, top, eps));
+            NEU_ST8U(out_f + o, proto8(side, front, top, eps));
     } else if (mode == MODE_INTERSECTION) {
         if (ps >= 0)
-            NEU_ST8(out_f + o, (float8)(table[72 + ps]));
+            NEU_ST8U(out_f + o, (float8)(table[72 + ps]));
         else
-            NEU_ST8(out_f + o, stackpart8(fx, fy, fz, mode, eps));
+            NEU_ST8U(out_f + o, stackpart8(fx, fy, fz, mode, eps));
     } else if (pv >= 0 && ps >= 0) {
-        NEU_ST8(out_f + o, (float8)(table[ps * 8 + pv]));
+        NEU_ST8U(out_f + o, (float8)(table[ps * 8 + pv]));
     } else if (pv >= 0) {
-        NEU_ST8(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), (float8)(table[64 + pv]), eps));
+        NEU_ST8U(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), (float8)(table[64 + pv]), eps));
     } else if (ps >= 0) {
-        NEU_ST8(out_f + o, soft_min8((float8)(table[72 + ps]), proto8(side, front, top, eps), eps));
+        NEU_ST8U(out_f + o, soft_min8((float8)(table[72 + ps]), proto8(side, front, top, eps), eps));
     } else {
-        NEU_ST8(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), proto8(side, front, top, eps), eps));
+        NEU_ST8U(out_f + o, soft_min8(stackpart8(fx, fy, fz, mode, eps), proto8(side, front, top, eps), eps));
     }
 }
 

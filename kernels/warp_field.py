@@ -339,6 +339,33 @@ def edge_s(c: wp.vec2, ed: wp.vec4, u: float, v: float, inv_delta: float) -> flo
     return d * inv_delta
 
 
+_FILL_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+    float* __restrict__ p = out.data + start;
+    for (int i = 0; i < count; ++i)
+        p[i] = value;
+#endif
+"""
+
+_ADD_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+    float* __restrict__ p = out.data + start;
+    for (int i = 0; i < count; ++i)
+        p[i] = p[i] + value;
+#endif
+"""
+
+
+@wp.func_native(_FILL_SNIPPET)
+def fill_run(out: wp.array(dtype=float), start: int, count: int, value: float): ...
+
+
+@wp.func_native(_ADD_SNIPPET)
+def add_run(out: wp.array(dtype=float), start: int, count: int, value: float):
+    """out[start + i] = out[start + i] + value, i < count (a float32 add each; CPU only)."""
+    ...
+
+
 @wp.kernel
 def sheet_columns_kernel(
     sheets: SheetSet,
@@ -359,7 +386,8 @@ def sheet_columns_kernel(
     transition -1 < s < 1, evaluated as `sheet_planes_kernel` does; s <= -1,
     where H = 0 exactly and the term (+-0) leaves the sum as it is (it starts
     at +0 and never becomes -0).  Terms are added in edge order per sample, so
-    every value is bit-identical to `sheet_planes_kernel`'s.
+    every value is bit-identical to `sheet_planes_kernel`'s.  The constant
+    runs (zeroing, + W_k) are native loops (`fill_run`, `add_run`): CPU only.
     """
     t = wp.tid() + offset
     nu = us.shape[0]
@@ -367,8 +395,7 @@ def sheet_columns_kernel(
     iu = t % nu
     slot = t // nu
     base = (slot * nu + iu) * nv
-    for iv in range(nv):
-        out_planes[base + iv] = 0.0
+    fill_run(out_planes, base, nv, 0.0)
     u = us[iu]
     inv_delta = sheets.inv_delta
     cell = u_bin(sheets, slot_sheet[slot], u)
@@ -395,8 +422,7 @@ def sheet_columns_kernel(
                 lo = mid + 1
             else:
                 hi = mid
-        for iv in range(a):
-            out_planes[base + iv] = out_planes[base + iv] + w
+        add_run(out_planes, base, a, w)  # the run where H = 1: + W_k
         for iv in range(a, lo):
             out_planes[base + iv] = out_planes[base + iv] + w * compute_transition(
                 edge_s(c_e, ed, u, vs[iv], inv_delta), sheets.n

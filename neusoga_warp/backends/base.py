@@ -49,6 +49,9 @@ class Backend(abc.ABC):
     name: ClassVar[str] = "?"
     #: bytes of working memory per voxel of a slab, beyond the output itself
     working_bytes_per_voxel: ClassVar[int] = 64
+    #: ``_grid_block`` takes ``out=`` (a contiguous float32 slab to fill; it returns
+    #: that array when it wrote there, else a block `evaluate_grid` copies)
+    writes_in_place: ClassVar[bool] = False
 
     def __init__(self, device: str | None = None):
         self.device = device or "cpu"
@@ -140,7 +143,11 @@ class Backend(abc.ABC):
         rows = int(max(1, min(nx, budget // max(per_row, 1))))
         if out is None:
             check_output_fits(grid, bytes_per_voxel=4 * (len(PART_NAMES) if parts else 1))
-            out = np.empty(grid.shape, dtype=np.float32)
+            out = (
+                aligned_empty(grid.shape)
+                if self.writes_in_place
+                else np.empty(grid.shape, np.float32)
+            )
         elif out.shape != grid.shape or out.dtype != np.float32:
             raise NeusogaError(f"output array must be float32 of shape {grid.shape}")
         extra = {k: np.empty(grid.shape, np.float32) for k in PART_NAMES[:-1]} if parts else None
@@ -148,13 +155,20 @@ class Backend(abc.ABC):
         progress.total = max(progress.total, nx) if progress.enabled else nx
         for i0 in range(0, nx, rows):
             i1 = min(nx, i0 + rows)
-            blk = self._grid_block(prepared, model, grid.slab(i0, i1), mode, parts)
+            slab = grid.slab(i0, i1)
             if parts:
+                blk = self._grid_block(prepared, model, slab, mode, parts)
                 out[i0:i1] = blk["field"]
                 for k in extra:
                     extra[k][i0:i1] = blk[k]
+            elif self.writes_in_place and out.flags.c_contiguous:
+                # an x-slab of a C-order volume is contiguous: kernels write into it
+                dest = out[i0:i1]
+                blk = self._grid_block(prepared, model, slab, mode, parts, out=dest)
+                if blk is not dest:
+                    dest[...] = blk
             else:
-                out[i0:i1] = blk
+                out[i0:i1] = self._grid_block(prepared, model, slab, mode, parts)
             progress.update(i1 - i0)
         if parts:
             extra["field"] = out
@@ -171,7 +185,9 @@ class KernelBackend(Backend):
     ``_upload_sheets(table)``, ``_pairs(w, K, m0, spacing, h, n)``,
     ``_sheet_points(sheets, uv)``, ``_stack_points(sheets, stacks, axis, pts)``,
     ``_model_points(mp, dev, q, mode, parts, eps)``,
-    ``_block(mp, dev, block_plan, mode, parts, eps)``, ``_max_block_voxels(grid, parts)``
+    ``_block(mp, dev, block_plan, mode, parts, eps, out=None)`` (``out``: a contiguous
+    float32 array of the block's shape to write the field into, or None),
+    ``_max_block_voxels(grid, parts)``
     and ``_csg(op, a, *arrays)`` (op 0 = S_abs, 1 = softMin, 2 = softMax,
     3 = softMedian, the kernels' codes).
 
@@ -245,21 +261,41 @@ class KernelBackend(Backend):
         eps = float(model.params.eps)
         return self._model_points(mp, dev, _f32(q).reshape(-1, 3), mode, parts, eps)
 
-    def _grid_block(self, prepared, model: Model, grid: GridSpec, mode, parts):
+    writes_in_place = True
+
+    def _grid_block(self, prepared, model: Model, grid: GridSpec, mode, parts, out=None):
         from .plan import plan_block, sub_slabs
 
         mp, dev = prepared
         eps = float(model.params.eps)
         need_stacks = parts or mode != "hull"
+        slabs = sub_slabs(grid, self._max_block_voxels(grid, parts))
+        if out is not None and len(slabs) == 1 and not parts:
+            bp = plan_block(mp, grid, need_stacks, self._pairs)
+            return self._block(mp, dev, bp, mode, parts, eps, out=out)
         blocks = [
             self._block(mp, dev, plan_block(mp, g, need_stacks, self._pairs), mode, parts, eps)
-            for g in sub_slabs(grid, self._max_block_voxels(grid, parts))
+            for g in slabs
         ]
         if len(blocks) == 1:
             return blocks[0]
         if parts:
             return {k: np.concatenate([b[k] for b in blocks]) for k in PART_NAMES}
         return np.concatenate(blocks)
+
+
+def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
+    """An uninitialized C-order array whose data starts on an ``align``-byte boundary.
+
+    `Backend.evaluate_grid` allocates its output so: CPU OpenCL devices write a
+    USE_HOST_PTR buffer in place, and the float8 kernels store 32-byte vectors
+    into it (np.empty only guarantees 16-byte alignment).
+    """
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape, dtype=np.int64))
+    raw = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
+    off = (-raw.ctypes.data) % align
+    return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
 
 
 def _f32(x) -> np.ndarray:

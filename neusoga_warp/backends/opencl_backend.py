@@ -52,7 +52,7 @@ import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from .base import KernelBackend
+from .base import KernelBackend, aligned_empty
 from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, opencl_source_prelude, plane_axes
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
@@ -245,18 +245,20 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
         return prg
 
 
-def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
-    """An uninitialized C-order array whose data starts on an ``align``-byte boundary.
-
-    A `_host_out` buffer is used in place by CPU OpenCL devices (USE_HOST_PTR),
-    and the float8 kernels store 32-byte vectors into it: np.empty only
-    guarantees 16-byte alignment.
-    """
-    dtype = np.dtype(dtype)
-    n = int(np.prod(shape, dtype=np.int64))
-    raw = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
-    off = (-raw.ctypes.data) % align
-    return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
+def _fits(a: np.ndarray, shape, align: int) -> bool:
+    """Can the kernels write a float32 volume of ``shape`` straight into ``a``?  Its
+    data must start on an ``align``-byte boundary: PoCL uses a USE_HOST_PTR buffer
+    in place, and the plain float8 kernels store aligned 32-byte vectors into it
+    (an np.empty volume, 16-byte aligned, crashes them; the skipping kernels
+    store unaligned vectors)."""
+    return (
+        isinstance(a, np.ndarray)
+        and a.dtype == np.float32
+        and a.shape == tuple(shape)
+        and a.flags.c_contiguous
+        and a.flags.writeable
+        and a.ctypes.data % align == 0
+    )
 
 
 @dataclass
@@ -300,6 +302,8 @@ class OpenCLBackend(KernelBackend):
         self.grid_local_size = GRID_LOCAL_SIZE
         # the float8 grid kernels cast pointers to float8: need 32-byte aligned buffers
         self.vectorize = int(dev.mem_base_addr_align) >= 256
+        #: alignment (bytes) of a host array the kernels may write in place
+        self.host_align = max(128, int(dev.mem_base_addr_align) // 8)
         #: grids: the kernels that skip constant runs and cases (bit-identical to the
         #: plain ones); default on CPU devices (a work-item per plane column)
         self.skip = _type_name(cl, dev) == "cpu" if skip is None else bool(skip)
@@ -375,10 +379,12 @@ class OpenCLBackend(KernelBackend):
         self._check_alloc(nbytes)
         return self._cl.Buffer(self.ctx, self._cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
-    def _host_out(self, shape):
-        """A host array and a device buffer over it (USE_HOST_PTR: zero-copy on CPU devices)."""
+    def _host_out(self, shape, host=None):
+        """A host array and a device buffer over it (USE_HOST_PTR: zero-copy on CPU devices);
+        ``host``: a contiguous float32 array of ``shape`` to use (else a new aligned one)."""
         cl = self._cl
-        host = aligned_empty(shape)
+        if host is None:
+            host = aligned_empty(shape)
         self._check_alloc(host.nbytes)
         if host.size == 0:
             return host, self._out(4)
@@ -577,7 +583,7 @@ class OpenCLBackend(KernelBackend):
             return gsize, None
         return (-(-gsize[0] // L) * L, *gsize[1:]), (L,) + (1,) * (len(gsize) - 1)
 
-    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
+    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps, out=None):
         sh = dev[0]
         nx, ny, nz = bp.grid.shape
         cbufs = [self._buf(c) for c in bp.coords]
@@ -609,7 +615,11 @@ class OpenCLBackend(KernelBackend):
             planes.append(plane)
             slots.append(self._buf(ap.slot))
             wts.append(self._buf(ap.weight))
-        field, out = self._host_out(bp.grid.shape)
+        # into the caller's slab (skip=False: as before, a copy); the skipping voxel
+        # kernels store unaligned vectors, the plain float8 ones aligned
+        align = 4 if self.skip and not parts else self.host_align
+        dest = out if self.skip and out is not None and _fits(out, bp.grid.shape, align) else None
+        field, out = self._host_out(bp.grid.shape, dest)
         extra, outp = self._host_out((6, *bp.grid.shape)) if parts else (None, self._out(4))
         vec = self.vectorize and nz % 8 == 0
         if self.skip and vec and not parts:

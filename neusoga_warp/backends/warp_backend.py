@@ -190,6 +190,17 @@ def _thread_count(threads: int | None) -> int:
     return int(threads)
 
 
+def _fits(a: np.ndarray, shape) -> bool:
+    """Can kernels write a float32 volume of ``shape`` straight into ``a``?"""
+    return (
+        isinstance(a, np.ndarray)
+        and a.dtype == np.float32
+        and a.shape == tuple(shape)
+        and a.flags.c_contiguous
+        and a.flags.writeable
+    )
+
+
 class WarpBackend(KernelBackend):
     """Float32 Warp kernels; ``device`` is ``cpu``, ``cuda``, ``cuda:N`` or ``auto``.
 
@@ -332,21 +343,25 @@ class WarpBackend(KernelBackend):
             return wp.array(a, dtype=dtype, device=self._dev, copy=False)
         return wp.array(a, dtype=dtype, device=self._dev)
 
-    def _out(self, shape):
-        """(host array, device array) for a float32 output (same memory on the CPU)."""
+    def _out(self, shape, host=None):
+        """(host array, device array) for a float32 output (same memory on the CPU);
+        ``host``: a contiguous float32 array of ``shape`` to write into (CPU)."""
         wp = self._wp
         if self._dev.is_cpu:
-            host = np.empty(shape, dtype=np.float32)
-            return host, wp.array(host, dtype=wp.float32, device=self._dev, copy=False)
+            if host is None:
+                host = np.empty(shape, dtype=np.float32)
+            dev_arr = wp.array(host.reshape(shape), dtype=wp.float32, device=self._dev, copy=False)
+            return host, dev_arr
         return None, wp.empty(shape, dtype=wp.float32, device=self._dev)
 
     @staticmethod
     def _host(host, dev_arr):
         return host if host is not None else dev_arr.numpy()
 
-    def _run(self, kernel, total: int, inputs_at, shape, cost: int = 1) -> np.ndarray:
-        """Launch a kernel writing one float32 output of ``shape``; the host copy."""
-        host, out = self._out(shape)
+    def _run(self, kernel, total: int, inputs_at, shape, cost: int = 1, host=None) -> np.ndarray:
+        """Launch a kernel writing one float32 output of ``shape``; the host copy
+        (``host``, when given and on the CPU: written in place)."""
+        host, out = self._out(shape, host)
         self._launch(kernel, total, inputs_at, [out], cost=cost)
         return self._host(host, out)
 
@@ -439,10 +454,10 @@ class WarpBackend(KernelBackend):
     def _max_block_voxels(self, grid: GridSpec, parts: bool) -> int:
         return MAX_BLOCK_VOXELS  # flat kernel indices stay int32
 
-    def _grid_block(self, prepared, model, grid: GridSpec, mode, parts):
+    def _grid_block(self, prepared, model, grid: GridSpec, mode, parts, out=None):
         if self.grid_path == "direct" and not parts:
             return self._grid_direct(prepared, grid, mode, float(model.params.eps))
-        return super()._grid_block(prepared, model, grid, mode, parts)
+        return super()._grid_block(prepared, model, grid, mode, parts, out=out)
 
     def _grid_direct(self, prepared, grid: GridSpec, mode, eps):
         _mp, (ss, st) = prepared
@@ -485,7 +500,7 @@ class WarpBackend(KernelBackend):
         )
         return planes, self._to_device(ap.slot, wp.vec2i), self._to_device(ap.weight, wp.vec2)
 
-    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
+    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps, out=None):
         wf, wp = self.kernels, self._wp
         ss, _st = dev
         coords = [self._to_device(c, wp.float32) for c in bp.coords]
@@ -499,12 +514,15 @@ class WarpBackend(KernelBackend):
         threads = nx * ny * ((nz + gp.zchunk - 1) // gp.zchunk)
         ks = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]
         size = bp.grid.size
+        host = None  # write straight into the caller's slab (skip=False: as before, a copy)
+        if out is not None and self._dev.is_cpu and self.skip and _fits(out, bp.grid.shape):
+            host = out
         if not parts and self._dev.is_cpu and self.skip:  # rows in native code
-            res = self._run(ks["grid_rows"], nx * ny, lambda o: [gp, o, eps], (size,), nz)
-            return res.reshape(bp.grid.shape)
+            res = self._run(ks["grid_rows"], nx * ny, lambda o: [gp, o, eps], (size,), nz, host)
+            return host if host is not None else res.reshape(bp.grid.shape)
         if not parts:
-            res = self._run(ks["grid"], threads, lambda o: [gp, o, eps], (size,), gp.zchunk)
-            return res.reshape(bp.grid.shape)
+            res = self._run(ks["grid"], threads, lambda o: [gp, o, eps], (size,), gp.zchunk, host)
+            return host if host is not None else res.reshape(bp.grid.shape)
         res = self._run(ks["grid_parts"], threads, lambda o: [gp, o, eps], (7, size), gp.zchunk)
         return {k: res[c].reshape(bp.grid.shape) for c, k in enumerate(PART_NAMES)}
 
