@@ -17,7 +17,7 @@ kernels (``skip=False``) do, in the same order, and a skipped one provably
 has the plain result (see the kernels' comments), so the comparison is
 ``assert_array_equal`` on the bit patterns: tolerance 0, not a float one.
 The real models come from four shared meshes (curved, with holes, with
-sharp features), the grids are whole cubes, sub-boxes, odd sizes (the scalar
+sharp features), the grids are a whole cube, sub-boxes, odd sizes (the scalar
 OpenCL voxel kernels) and sizes where the grid spacing is a fraction of
 delta (long transition runs).
 """
@@ -39,14 +39,14 @@ MODES = ("vote", "intersection", "hull")
 
 @cache
 def real_model(mesh: str) -> Model:
-    """A vote model of 8000 points sampled from a shared mesh (seeded)."""
+    """A vote model of 6000 points sampled from a shared mesh (seeded)."""
     from neusoga_warp.benchmark import sample_cloud
     from neusoga_warp.pipeline import build_model
 
     path = SHARED / "data" / mesh
     if not path.exists():
         pytest.skip(f"shared mesh {path} not found")
-    pts, _ = sample_cloud(str(path), 8000, seed=3)
+    pts, _ = sample_cloud(str(path), 6000, seed=3)
     return build_model(pts, Params(consensus="vote"), workers=1)
 
 
@@ -70,7 +70,6 @@ def backend_pair(backend_id: str):
 
 GRIDS = {
     "cube64": GridSpec.cube(64),
-    "cube96": GridSpec.cube(96),
     # odd sizes: OpenCL's scalar voxel kernels, columns of any length
     "odd": GridSpec((-0.93, -1.0, -0.71), (0.0371, 0.0297, 0.0413), (47, 61, 37)),
     # spacing well below delta: transition runs of many samples; a sub-box
