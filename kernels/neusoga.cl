@@ -22,6 +22,9 @@
  *   k_model_points     per-point paths (arbitrary points)
  *   k_sheet_plane      grid path 1: every needed sheet once per (u, v) column
  *   k_grid_voxels      grid path 2: per-voxel PSPS blend + consensus (fused)
+ *   k_sheet_columns, k_consensus_table, k_grid_voxels8s
+ *                      the same two steps skipping constant work (CPU devices;
+ *                      bit-identical to the two above)
  *
  * The float32 sequences are those of kernels/warp_field.py (H from the one
  * table IH_COEF = plan.H_COEF, which the host prepends to this source as
@@ -662,9 +665,6 @@ NEU_INLINE void grid_voxel8s(__global const float *plane_x, __global const float
                       blend(plane_z, slot_z, wt_z, iz + 7, sz, oz));
         ps = neu_bin8(fx, 0) + neu_bin8(fy, 1) + neu_bin8(fz, 2);
     }
-#ifdef NEU_NOSKIP
-    pv = -1; ps = -1;
-#endif
     if (mode == MODE_HULL) {
         if (pv >= 0)
             NEU_ST8U(out_f + o, (float8)(table[64 + pv]));

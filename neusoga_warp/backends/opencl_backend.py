@@ -39,6 +39,13 @@ PSPS (index, weight) pairs are computed once per w sample
 (``k_psps_pairs``), (3) one fused per-voxel kernel blends the stacks and
 applies the consensus, writing only the final float32 volume
 (``k_grid_voxels``; the six intermediate volumes too in parts mode).
+
+On CPU devices (``skip``, default there) step (1) is ``k_sheet_columns``
+(a work-item per column, H only in each edge's transition run) and step (3)
+``k_grid_voxels8s_*`` (8-voxel rows whose views / stacks are exactly 0 or 1
+read their value from ``k_consensus_table``), writing into the caller's
+output slab in place; bit-identical to the plain kernels
+(tests/test_field_skip.py).
 """
 
 from __future__ import annotations
