@@ -332,6 +332,103 @@ def sheet_planes_kernel(
             )
 
 
+@wp.func
+def edge_s(c: wp.vec2, ed: wp.vec4, u: float, v: float, inv_delta: float) -> float:
+    """d_k(u, v) / delta, the argument `edge_height` gives H (the same float32 operations)."""
+    d = c[0] * (ed[1] - v) + c[1] * (u - ed[0])
+    return d * inv_delta
+
+
+_FILL_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+    float* __restrict__ p = out.data + start;
+    for (int i = 0; i < count; ++i)
+        p[i] = value;
+#endif
+"""
+
+_ADD_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+    float* __restrict__ p = out.data + start;
+    for (int i = 0; i < count; ++i)
+        p[i] = p[i] + value;
+#endif
+"""
+
+
+@wp.func_native(_FILL_SNIPPET)
+def fill_run(out: wp.array(dtype=float), start: int, count: int, value: float): ...
+
+
+@wp.func_native(_ADD_SNIPPET)
+def add_run(out: wp.array(dtype=float), start: int, count: int, value: float):
+    """out[start + i] = out[start + i] + value, i < count (a float32 add each; CPU only)."""
+    ...
+
+
+@wp.kernel
+def sheet_columns_kernel(
+    sheets: SheetSet,
+    slot_sheet: wp.array(dtype=wp.int32),
+    us: wp.array(dtype=float),
+    vs: wp.array(dtype=float),
+    offset: int,
+    out_planes: wp.array(dtype=float),
+):
+    """`sheet_planes_kernel`'s values (CPU layout: a thread per (slot, iu) column), H only
+    where it is not constant.
+
+    Along a column the edges of u's bin and their W_k(u) are fixed.  An edge's
+    s(v) = d(v) / delta with d = nrm.x (y0 - v) + nrm.y (u - x0), nrm.x > 0, is
+    non-increasing in v in float32 too (each operation rounds monotonically) and
+    ``vs`` ascends, so the column splits into three runs found by bisection on
+    that same float32 s: s >= 1, where H = 1 exactly and the term is W_k; the
+    transition -1 < s < 1, evaluated as `sheet_planes_kernel` does; s <= -1,
+    where H = 0 exactly and the term (+-0) leaves the sum as it is (it starts
+    at +0 and never becomes -0).  Terms are added in edge order per sample, so
+    every value is bit-identical to `sheet_planes_kernel`'s.  The constant
+    runs (zeroing, + W_k) are native loops (`fill_run`, `add_run`): CPU only.
+    """
+    t = wp.tid() + offset
+    nu = us.shape[0]
+    nv = vs.shape[0]
+    iu = t % nu
+    slot = t // nu
+    base = (slot * nu + iu) * nv
+    fill_run(out_planes, base, nv, 0.0)
+    u = us[iu]
+    inv_delta = sheets.inv_delta
+    cell = u_bin(sheets, slot_sheet[slot], u)
+    for i in range(sheets.bin_start[cell], sheets.bin_start[cell + 1]):
+        e = sheets.bin_edges[i]
+        ed = sheets.edges[e]
+        w = edge_window(sheets, ed, u)
+        if w == 0.0:
+            continue
+        c_e = sheets.edge_nrm[e]
+        lo = int(0)
+        hi = int(nv)
+        while lo < hi:  # first sample with s < 1
+            mid = lo + (hi - lo) // 2
+            if edge_s(c_e, ed, u, vs[mid], inv_delta) >= 1.0:
+                lo = mid + 1
+            else:
+                hi = mid
+        a = int(lo)
+        hi = int(nv)
+        while lo < hi:  # first sample with s <= -1
+            mid = lo + (hi - lo) // 2
+            if edge_s(c_e, ed, u, vs[mid], inv_delta) > -1.0:
+                lo = mid + 1
+            else:
+                hi = mid
+        add_run(out_planes, base, a, w)  # the run where H = 1: + W_k
+        for iv in range(a, lo):
+            out_planes[base + iv] = out_planes[base + iv] + w * compute_transition(
+                edge_s(c_e, ed, u, vs[iv], inv_delta), sheets.n
+            )
+
+
 @wp.struct
 class GridPlanes:
     """Planes of one block and the PSPS taps of every w sample (`plan.AxisPlan`).
@@ -438,6 +535,117 @@ def point_parts(sheets: SheetSet, stacks: StackSet, p: wp.vec3, with_stacks: boo
     return r
 
 
+# -- the CPU voxel rows as native C++ --------------------------------------------
+# Warp's array accesses wrap negative indices (a select per access), which keeps
+# clang from vectorizing a voxel loop written in Warp; this native function runs
+# one (i, j) row of `grid_kernel` over raw pointers, its loop branch-free, so that
+# clang vectorizes it.  Every voxel gets the float32 operations of `voxel_parts` +
+# `combine`, in the same order (S_abs as a (x^2 (1 - x/3) + 1/3), x = |d| (1/a);
+# softMin / softMax as 0.5 ((x + y) -+ S_abs)), and no contraction into FMA
+# (the pragma; Warp's own code does not contract either): bit-identical results
+# (tests/test_field_skip.py).  CPU only: under CUDA the body is empty (the CUDA
+# path uses `grid_kernel`).
+_ROW_SNIPPET = """
+#if !defined(__CUDA_ARCH__)
+{
+#pragma clang fp contract(off)
+    const float a = eps;
+    const float inva = 1.0f / a;
+    const float third = 1.0f / 3.0f;
+    auto sabs = [&](float d) {
+        const float ad = d < 0.0f ? -d : d;
+        const float x = ad * inva;
+        const float in = a * (x * x * (1.0f - x * third) + third);
+        return ad < a ? in : ad;
+    };
+    auto smin = [&](float x, float y) { return 0.5f * (x + y - sabs(x - y)); };
+    auto smax = [&](float x, float y) { return 0.5f * (x + y + sabs(x - y)); };
+    const float* __restrict__ side = planes_x.data + at_x;
+    const float* __restrict__ front = planes_y.data + at_y;
+    const float* __restrict__ px0 = planes_x.data + x0;
+    const float* __restrict__ px1 = planes_x.data + x1;
+    const float* __restrict__ py0 = planes_y.data + y0;
+    const float* __restrict__ py1 = planes_y.data + y1;
+    const float* __restrict__ pz = planes_z.data + at_z;
+    const int* __restrict__ sz = reinterpret_cast<const int*>(slots_z.data);
+    const float* __restrict__ wz = reinterpret_cast<const float*>(weights_z.data);
+    float* __restrict__ out = out_field.data + o0;
+    float fzb[64];
+    for (int c0 = 0; c0 < nz; c0 += 64) {
+        const int cn = nz - c0 < 64 ? nz - c0 : 64;
+        if (MODE != HULL) {
+            for (int k = 0; k < cn; ++k) {
+                const int l = c0 + k;
+                const float z0 = pz[(long long)sz[2 * l] * nxy];
+                const float t0 = wz[2 * l] * z0;
+                const float t1 = wz[2 * l + 1] * pz[(long long)sz[2 * l + 1] * nxy];
+                fzb[k] = t0 + t1;
+            }
+        }
+        for (int k = 0; k < cn; ++k) {
+            const int l = c0 + k;
+            float v;
+            if (MODE == HULL) {
+                v = smin(smin(top, front[l]), side[l]);
+            } else {
+                const float ax0 = bx0 * px0[l], ax1 = bx1 * px1[l];
+                const float fx = ax0 + ax1;
+                const float ay0 = by0 * py0[l], ay1 = by1 * py1[l];
+                const float fy = ay0 + ay1;
+                const float fz = fzb[k];
+                if (MODE == INTER) {
+                    v = smin(smin(fx, fy), fz);
+                } else {
+                    const float proto = smin(smin(top, front[l]), side[l]);
+                    const float med = smax(smin(fx, fy), smin(smax(fx, fy), fz));
+                    v = smin(med, proto);
+                }
+            }
+            out[l] = v;
+        }
+    }
+}
+#endif
+"""
+
+
+def _row_native(mode: int):
+    """The native row function of one consensus mode (``MODE`` a compile-time constant)."""
+    snippet = (
+        f"    const int MODE = {int(mode)}, HULL = {MODE_HULL}, INTER = {MODE_INTERSECTION};\n"
+        + _ROW_SNIPPET
+    )
+
+    def grid_row_native(
+        planes_x: wp.array(dtype=float),
+        planes_y: wp.array(dtype=float),
+        planes_z: wp.array(dtype=float),
+        slots_z: wp.array(dtype=wp.vec2i),
+        weights_z: wp.array(dtype=wp.vec2),
+        at_x: int,
+        at_y: int,
+        at_z: int,
+        x0: int,
+        x1: int,
+        y0: int,
+        y1: int,
+        bx0: float,
+        bx1: float,
+        by0: float,
+        by1: float,
+        top: float,
+        nxy: int,
+        nz: int,
+        o0: int,
+        eps: float,
+        out_field: wp.array(dtype=float),
+    ): ...
+
+    # one distinct native function per mode
+    grid_row_native.__name__ = grid_row_native.__qualname__ = f"grid_row_native_{int(mode)}"
+    return wp.func_native(snippet)(grid_row_native)
+
+
 def make_mode_kernels(mode: int) -> dict:
     """The per-point, grid and parts kernels of one consensus mode (SPEC 7), ``mode`` static."""
     stacks = mode != MODE_HULL
@@ -497,6 +705,40 @@ def make_mode_kernels(mode: int) -> dict:
         for l in range(l0, wp.min(gp.nz, l0 + gp.zchunk)):
             out_field[row * gp.nz + l] = combine(voxel_parts(gp, rt, l, wp.static(stacks)), eps)
 
+    row_native = _row_native(mode)
+
+    @wp.kernel
+    def grid_rows_kernel(gp: GridPlanes, offset: int, eps: float, out_field: wp.array(dtype=float)):
+        """`grid_kernel` on the CPU (a thread per row), the row in native code (above)."""
+        row = wp.tid() + offset
+        j = row % gp.ny
+        i = row // gp.ny
+        rt = row_taps(gp, i, j)
+        row_native(
+            gp.planes_x,
+            gp.planes_y,
+            gp.planes_z,
+            gp.slots_z,
+            gp.weights_z,
+            rt.at_x,
+            rt.at_y,
+            rt.at_z,
+            rt.x0,
+            rt.x1,
+            rt.y0,
+            rt.y1,
+            rt.bx[0],
+            rt.bx[1],
+            rt.by[0],
+            rt.by[1],
+            rt.top,
+            gp.nx * gp.ny,
+            gp.nz,
+            row * gp.nz,
+            eps,
+            out_field,
+        )
+
     @wp.kernel
     def grid_parts_kernel(
         gp: GridPlanes, offset: int, eps: float, out_parts: wp.array2d(dtype=float)
@@ -545,6 +787,7 @@ def make_mode_kernels(mode: int) -> dict:
         "points": points_kernel,
         "points_parts": points_parts_kernel,
         "grid": grid_kernel,
+        "grid_rows": grid_rows_kernel,
         "grid_parts": grid_parts_kernel,
         "grid_direct": grid_direct_kernel,
     }

@@ -39,6 +39,13 @@ PSPS (index, weight) pairs are computed once per w sample
 (``k_psps_pairs``), (3) one fused per-voxel kernel blends the stacks and
 applies the consensus, writing only the final float32 volume
 (``k_grid_voxels``; the six intermediate volumes too in parts mode).
+
+On CPU devices (``skip``, default there) step (1) is ``k_sheet_columns``
+(a work-item per column, H only in each edge's transition run) and step (3)
+``k_grid_voxels8s_*`` (8-voxel rows whose views / stacks are exactly 0 or 1
+read their value from ``k_consensus_table``), writing into the caller's
+output slab in place; bit-identical to the plain kernels
+(tests/test_field_skip.py).
 """
 
 from __future__ import annotations
@@ -52,7 +59,7 @@ import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from .base import KernelBackend
+from .base import KernelBackend, aligned_empty
 from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, opencl_source_prelude, plane_axes
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
@@ -65,6 +72,8 @@ POINT_CHUNK = 1 << 20
 #: scalar ones (measured on PoCL pthread, see the module docstring).
 GRID_LOCAL_SIZE: int | None = None
 SCALAR_LOCAL_SIZE = 32
+#: entries of the constant-case table of the skipping voxel kernels (neusoga.cl)
+TABLE_SIZE = 80
 
 _LOCK = threading.Lock()
 _CONTEXTS: dict[tuple[int, int], object] = {}
@@ -243,18 +252,20 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
         return prg
 
 
-def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
-    """An uninitialized C-order array whose data starts on an ``align``-byte boundary.
-
-    A `_host_out` buffer is used in place by CPU OpenCL devices (USE_HOST_PTR),
-    and the float8 kernels store 32-byte vectors into it: np.empty only
-    guarantees 16-byte alignment.
-    """
-    dtype = np.dtype(dtype)
-    n = int(np.prod(shape, dtype=np.int64))
-    raw = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
-    off = (-raw.ctypes.data) % align
-    return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
+def _fits(a: np.ndarray, shape, align: int) -> bool:
+    """Can the kernels write a float32 volume of ``shape`` straight into ``a``?  Its
+    data must start on an ``align``-byte boundary: PoCL uses a USE_HOST_PTR buffer
+    in place, and the plain float8 kernels store aligned 32-byte vectors into it
+    (an np.empty volume, 16-byte aligned, crashes them; the skipping kernels
+    store unaligned vectors)."""
+    return (
+        isinstance(a, np.ndarray)
+        and a.dtype == np.float32
+        and a.shape == tuple(shape)
+        and a.flags.c_contiguous
+        and a.flags.writeable
+        and a.ctypes.data % align == 0
+    )
 
 
 @dataclass
@@ -277,7 +288,13 @@ class OpenCLBackend(KernelBackend):
     #: N = 32 with K = 64).  Parts mode: Backend multiplies this by 7.
     working_bytes_per_voxel = 32
 
-    def __init__(self, device: str | None = None, *, build_options: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        device: str | None = None,
+        *,
+        build_options: tuple[str, ...] = (),
+        skip: bool | None = None,
+    ):
         cl = _import_cl()
         self._cl = cl
         pi, di, dev = _select(cl, device)
@@ -292,7 +309,13 @@ class OpenCLBackend(KernelBackend):
         self.grid_local_size = GRID_LOCAL_SIZE
         # the float8 grid kernels cast pointers to float8: need 32-byte aligned buffers
         self.vectorize = int(dev.mem_base_addr_align) >= 256
+        #: alignment (bytes) of a host array the kernels may write in place
+        self.host_align = max(128, int(dev.mem_base_addr_align) // 8)
+        #: grids: the kernels that skip constant runs and cases (bit-identical to the
+        #: plain ones); default on CPU devices (a work-item per plane column)
+        self.skip = _type_name(cl, dev) == "cpu" if skip is None else bool(skip)
         self._kernels = {}
+        self._tables = {}
 
     @property
     def label(self) -> str:
@@ -363,10 +386,12 @@ class OpenCLBackend(KernelBackend):
         self._check_alloc(nbytes)
         return self._cl.Buffer(self.ctx, self._cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
 
-    def _host_out(self, shape):
-        """A host array and a device buffer over it (USE_HOST_PTR: zero-copy on CPU devices)."""
+    def _host_out(self, shape, host=None):
+        """A host array and a device buffer over it (USE_HOST_PTR: zero-copy on CPU devices);
+        ``host``: a contiguous float32 array of ``shape`` to use (else a new aligned one)."""
         cl = self._cl
-        host = aligned_empty(shape)
+        if host is None:
+            host = aligned_empty(shape)
         self._check_alloc(host.nbytes)
         if host.size == 0:
             return host, self._out(4)
@@ -535,6 +560,24 @@ class OpenCLBackend(KernelBackend):
         d["field"] = field
         return d
 
+    def _table(self, mode: str, eps: float):
+        """The device buffer of ``k_consensus_table`` for (mode, eps), made once."""
+        key = (mode, float(np.float32(eps)))
+        buf = self._tables.get(key)
+        if buf is None:
+            from ..reference.consensus import CONSENSUS_CODES
+
+            buf = self._out(4 * TABLE_SIZE)
+            self._run(
+                "k_consensus_table",
+                (TABLE_SIZE,),
+                np.int32(CONSENSUS_CODES[mode]),
+                np.float32(eps),
+                buf,
+            )
+            self._tables[key] = buf
+        return buf
+
     def _max_block_voxels(self, grid: GridSpec, parts: bool) -> int:
         """No buffer may exceed CL_DEVICE_MAX_MEM_ALLOC_SIZE (parts: six volumes in one)."""
         return self.max_alloc // (4 * (6 if parts else 1))
@@ -547,7 +590,7 @@ class OpenCLBackend(KernelBackend):
             return gsize, None
         return (-(-gsize[0] // L) * L, *gsize[1:]), (L,) + (1,) * (len(gsize) - 1)
 
-    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps):
+    def _block(self, mp, dev, bp: BlockPlan, mode, parts, eps, out=None):
         sh = dev[0]
         nx, ny, nz = bp.grid.shape
         cbufs = [self._buf(c) for c in bp.coords]
@@ -556,10 +599,14 @@ class OpenCLBackend(KernelBackend):
             ua, va = plane_axes(a)
             nu, nv = bp.grid.shape[ua], bp.grid.shape[va]
             plane = self._out(4 * len(ap.slot_sheet) * nu * nv)
-            vec = self.vectorize and nv % 8 == 0
-            gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ap.slot_sheet)), vec)
+            if self.skip:  # a work-item per column, H only in the transitions
+                kname, gs, ls = "k_sheet_columns", (nu, len(ap.slot_sheet)), None
+            else:
+                vec = self.vectorize and nv % 8 == 0
+                gs, ls = self._lsize((nv // 8 if vec else nv, nu, len(ap.slot_sheet)), vec)
+                kname = "k_sheet_plane8" if vec else "k_sheet_plane"
             self._run(
-                "k_sheet_plane8" if vec else "k_sheet_plane",
+                kname,
                 gs,
                 *sh.args,
                 self._buf(ap.slot_sheet),
@@ -575,9 +622,30 @@ class OpenCLBackend(KernelBackend):
             planes.append(plane)
             slots.append(self._buf(ap.slot))
             wts.append(self._buf(ap.weight))
-        field, out = self._host_out(bp.grid.shape)
+        # into the caller's slab (skip=False: as before, a copy); the skipping voxel
+        # kernels store unaligned vectors, the plain float8 ones aligned
+        align = 4 if self.skip and not parts else self.host_align
+        dest = out if self.skip and out is not None and _fits(out, bp.grid.shape, align) else None
+        field, out = self._host_out(bp.grid.shape, dest)
         extra, outp = self._host_out((6, *bp.grid.shape)) if parts else (None, self._out(4))
         vec = self.vectorize and nz % 8 == 0
+        if self.skip and vec and not parts:
+            gs, ls = self._lsize((nz // 8, ny, nx), vec)
+            self._run(
+                "k_grid_voxels8s_" + mode,
+                gs,
+                *planes,
+                *slots,
+                *wts,
+                np.int32(nx),
+                np.int32(ny),
+                np.int32(nz),
+                np.float32(eps),
+                self._table(mode, eps),
+                out,
+                lsize=ls,
+            )
+            return self._sync(field, out)
         gs, ls = self._lsize((nz // 8 if vec else nz, ny, nx), vec)
         kname = ("k_grid_voxels8_" if vec else "k_grid_voxels_") + mode
         kname += "_parts" if parts else ""
