@@ -143,12 +143,13 @@ NEU_INLINE int psps_pair(float w, int K, float m0, float spacing, float h, int n
     return k;
 }
 
-/* F_a at a 3D point; sheet i (1..K) of the stack is global sheet first + i - 1. */
+/* F_a at a 3D point; sheet i (1..K) of the stack is global sheet first + i - 1;
+ * n the sheets' order of H, pn the PSPS basis's (Params.psps_n). */
 NEU_INLINE float stack_eval(SHEET_PARAMS, int first, int K, float m0, float spacing, float h,
-                        float w, float u, float v, float inv_delta, int n)
+                        float w, float u, float v, float inv_delta, int n, int pn)
 {
     float2 wt;
-    const int k = psps_pair(w, K, m0, spacing, h, n, &wt);
+    const int k = psps_pair(w, K, m0, spacing, h, pn, &wt);
     float acc = 0.0f;
     if (wt.x > 0.0f && k >= 1)
         acc += wt.x * sheet_eval(SHEET_ARGS, first + k - 1, u, v, inv_delta, n);
@@ -254,7 +255,7 @@ __kernel void k_psps_pairs(__global const float *w, const int count, const int K
 __kernel void k_stack_points(SHEET_PARAMS, const int first, const int K, const float m0,
                              const float spacing, const float h, const int axis,
                              __global const float *pts, const int count, const float inv_delta,
-                             const int n, __global float *out_f)
+                             const int n, const int pn, __global float *out_f)
 {
     const int i = get_global_id(0);
     if (i >= count)
@@ -263,11 +264,11 @@ __kernel void k_stack_points(SHEET_PARAMS, const int first, const int K, const f
     const float w = axis == 0 ? x : (axis == 1 ? y : z);
     const float u = axis == 0 ? y : x;
     const float v = axis == 2 ? y : z;
-    out_f[i] = stack_eval(SHEET_ARGS, first, K, m0, spacing, h, w, u, v, inv_delta, n);
+    out_f[i] = stack_eval(SHEET_ARGS, first, K, m0, spacing, h, w, u, v, inv_delta, n, pn);
 }
 
 /* The whole model at (count, 3) normalized points.
- * stack_i = [first_x, first_y, first_z, K_x, K_y, K_z]
+ * stack_i = [first_x, first_y, first_z, K_x, K_y, K_z, psps_n]
  * stack_f = [m0_x, m0_y, m0_z, Delta_x, Delta_y, Delta_z, h_x, h_y, h_z]
  * PARTS: out_parts[j * count + i], j = side, front, top, x, y, z.
  * MODE and PARTS are compile-time constants of each k_model_points_* kernel. */
@@ -287,11 +288,11 @@ NEU_INLINE void model_point(SHEET_PARAMS, __global const int *stack_i,
     float fx = 0.0f, fy = 0.0f, fz = 0.0f;
     if (parts || mode != MODE_HULL) {
         fx = stack_eval(SHEET_ARGS, stack_i[0], stack_i[3], stack_f[0], stack_f[3], stack_f[6],
-                        x, y, z, inv_delta, n);
+                        x, y, z, inv_delta, n, stack_i[6]);
         fy = stack_eval(SHEET_ARGS, stack_i[1], stack_i[4], stack_f[1], stack_f[4], stack_f[7],
-                        y, x, z, inv_delta, n);
+                        y, x, z, inv_delta, n, stack_i[6]);
         fz = stack_eval(SHEET_ARGS, stack_i[2], stack_i[5], stack_f[2], stack_f[5], stack_f[8],
-                        z, x, y, inv_delta, n);
+                        z, x, y, inv_delta, n, stack_i[6]);
     }
     out_f[i] = consensus(side, front, top, fx, fy, fz, mode, eps);
     if (parts) {

@@ -69,13 +69,15 @@ class SheetSet:
 
 @wp.struct
 class StackSet:
-    """The three PSPS stacks: global sheet index of slice 1, K, m_0, Delta, h per axis."""
+    """The three PSPS stacks: global sheet index of slice 1, K, m_0, Delta, h per axis,
+    and the order of H in the PSPS basis (`Params.psps_n`; the sheets' is SheetSet.n)."""
 
     first: wp.vec3i
     count: wp.vec3i
     m0: wp.vec3
     spacing: wp.vec3
     h: wp.vec3
+    n: int
 
 
 # -- SPEC 1: transition -------------------------------------------------------
@@ -197,8 +199,8 @@ def evaluate_stack(sheets: SheetSet, stacks: StackSet, axis: int, p: wp.vec3) ->
     count = stacks.count[axis]
     k = locate_knot(w, stacks.m0[axis], stacks.spacing[axis], count)
     s = compute_knot_offset(w, k, stacks.m0[axis], stacks.spacing[axis], stacks.h[axis])
-    b_lo = compute_transition(-s, sheets.n)
-    b_hi = compute_transition(s, sheets.n)
+    b_lo = compute_transition(-s, stacks.n)
+    b_hi = compute_transition(s, stacks.n)
     u = plane_u(p, axis)
     v = plane_v(p, axis)
     val = float(0.0)

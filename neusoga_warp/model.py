@@ -86,7 +86,13 @@ __all__ = [
 class Params:
     """Every SPEC parameter with its default (SPEC symbols in brackets)."""
 
-    n: int = 2  # smoothness order of H [n]
+    n: int = 2  # smoothness order of H in the sheets (SPEC 2) [n]
+    # smoothness order of H in the PSPS basis between slices (SPEC 4 writes n there
+    # too): 1 = a linear loft from one slice's contour to the next; n = 2 there makes
+    # the surface parallel to the stacking axis at every slice (G' = 0 at the knots'
+    # ends) and twice as steep between them, terraces under shading (issue 14).
+    # Files written before the key existed load with psps_n = n.
+    psps_n: int = 1
     # contour smoothing width in pixels [delta = delta_px * 2 / R]; 0 = auto: derived
     # during observation from the contour displacement between slices
     # (observe.fit.auto_delta_px) and stored resolved in the model
@@ -139,6 +145,13 @@ class Params:
         """Raise NeusogaError with one sentence for any impossible value."""
         try:
             check_order(self.n)
+            try:
+                check_order(self.psps_n)
+            except ValueError:
+                raise ValueError(
+                    "psps_n (PSPS smoothness order) must be an integer in 1..8, "
+                    f"got {self.psps_n!r}"
+                ) from None
             check_tau(self.tau)
             if self.consensus != "auto":  # auto: chosen against the points (autoselect)
                 check_consensus(self.consensus)
@@ -512,6 +525,8 @@ class Model:
                 "mend_px": 0,
                 "holes": "fill",
             }
+            # a file without psps_n blended its slices with the sheets' order n
+            old["psps_n"] = pd.get("n", Params.n)
             params = Params(**{**old, **pd}).validate()
             views = [
                 Sheet(enc.rings_in(v["rings"])) for v in sorted(d["views"], key=lambda v: v["axis"])

@@ -93,8 +93,12 @@ def test_psps_weights_reported(model):
     p = model.to_world([0.5, 0.0, w])
     e = explain_point(model, p)
     terms = e["stacks"][2]["terms"]
-    sup = ref.psps_support([w], st.positions, st.spacing, tau=model.params.tau, n=model.params.n)[0]
-    B = ref.psps_weights([w], st.positions, st.spacing, tau=model.params.tau, n=model.params.n)[0]
+    sup = ref.psps_support(
+        [w], st.positions, st.spacing, tau=model.params.tau, n=model.params.psps_n
+    )[0]
+    B = ref.psps_weights(
+        [w], st.positions, st.spacing, tau=model.params.tau, n=model.params.psps_n
+    )[0]
     assert [t["basis"] for t in terms] == [int(i) for i in sup if i >= 0]
     assert [t["slice"] for t in terms] == [3, 4]
     np.testing.assert_allclose([t["weight"] for t in terms], B[[4, 5]], rtol=0, atol=0)

@@ -73,7 +73,10 @@ def test_grid_field_matches_pointwise_reference(reconstruction):
         ref.sheet_field(model.views[a].rings, q[:, list(PLANE_AXES[a])], delta=p.delta, n=p.n)
         for a in range(3)
     ]
-    vols = [ref.stack_field(st, q, delta=p.delta, n=p.n, tau=p.tau) for st in model.stacks]
+    vols = [
+        ref.stack_field(st, q, delta=p.delta, n=p.n, tau=p.tau, psps_n=p.psps_n)
+        for st in model.stacks
+    ]
     F = ref.consensus(views, vols, p.consensus, p.eps)
     # the grid parts are stored as float32: values in [0, 1] round by <= 6e-8
     for name, want in zip(("side", "front", "top", "x", "y", "z"), [*views, *vols], strict=True):

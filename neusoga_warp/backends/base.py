@@ -81,8 +81,11 @@ class Backend(abc.ABC):
         """(p,) field of one sheet at (p, 2) plane points."""
 
     @abc.abstractmethod
-    def stack_field(self, stack: Stack, points, *, delta: float, n: int, tau: float) -> np.ndarray:
-        """(p,) PSPS field of one stack at (p, 3) normalized points."""
+    def stack_field(
+        self, stack: Stack, points, *, delta: float, n: int, tau: float, psps_n: int | None = None
+    ) -> np.ndarray:
+        """(p,) PSPS field of one stack at (p, 3) normalized points (``psps_n``: the order
+        of H in the basis, ``None``: ``n``)."""
 
     @abc.abstractmethod
     def psps_support(self, stack: Stack, w, *, n: int, tau: float) -> np.ndarray:
@@ -221,13 +224,16 @@ class KernelBackend(Backend):
         table = pack_sheets([sheet], delta, n)
         return self._sheet_points(self._upload_sheets(table), _f32(uv).reshape(-1, 2))
 
-    def stack_field(self, stack: Stack, points, *, delta: float, n: int, tau: float) -> np.ndarray:
+    def stack_field(
+        self, stack: Stack, points, *, delta: float, n: int, tau: float, psps_n: int | None = None
+    ) -> np.ndarray:
         from .plan import plan_stack
 
         n, tau = check_order(n), check_tau(tau)
+        psps_n = n if psps_n is None else check_order(psps_n)
         if not delta > 0:
             raise NeusogaError(f"delta must be > 0, got {delta}")
-        table, stacks = plan_stack(stack, delta=delta, n=n, tau=tau)
+        table, stacks = plan_stack(stack, delta=delta, n=n, tau=tau, psps_n=psps_n)
         pts = _f32(points).reshape(-1, 3)
         return self._stack_points(self._upload_sheets(table), stacks, stack.axis, pts)
 

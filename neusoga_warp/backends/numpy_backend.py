@@ -72,8 +72,8 @@ class NumpyBackend(Backend):
     def sheet_field(self, sheet: Sheet, uv, *, delta, n):
         return ref.sheet_field(sheet.rings, uv, delta=delta, n=n)
 
-    def stack_field(self, stack: Stack, points, *, delta, n, tau):
-        return ref.stack_field(stack, points, delta=delta, n=n, tau=tau)
+    def stack_field(self, stack: Stack, points, *, delta, n, tau, psps_n=None):
+        return ref.stack_field(stack, points, delta=delta, n=n, tau=tau, psps_n=psps_n)
 
     def psps_support(self, stack: Stack, w, *, n, tau):
         return ref.psps_support(w, stack.positions, stack.spacing, tau=tau, n=n)
@@ -97,7 +97,9 @@ class NumpyBackend(Backend):
         ]
         need_vols = parts or mode != "hull"
         vols = [
-            ref.stack_field(st, q, delta=p.delta, n=p.n, tau=p.tau) if need_vols else None
+            ref.stack_field(st, q, delta=p.delta, n=p.n, tau=p.tau, psps_n=p.psps_n)
+            if need_vols
+            else None
             for st in model.stacks
         ]
         return self._finish(views, vols, mode, p.eps, parts)
@@ -120,7 +122,7 @@ class NumpyBackend(Backend):
             for st in model.stacks:
                 a = st.axis
                 B = ref.psps_weights(
-                    grid.axis_coords(a), st.positions, st.spacing, tau=p.tau, n=p.n
+                    grid.axis_coords(a), st.positions, st.spacing, tau=p.tau, n=p.psps_n
                 )
                 vol = np.zeros(grid.shape)
                 for i, sheet in enumerate(st.sheets, start=1):

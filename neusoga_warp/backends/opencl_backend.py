@@ -420,7 +420,7 @@ class OpenCLBackend(KernelBackend):
         return _Sheets(args, np.float32(t.inv_delta), np.int32(t.n))
 
     def _stack_bufs(self, st: StackTable):
-        stack_i = np.concatenate([st.first, st.count]).astype(np.int32)
+        stack_i = np.concatenate([st.first, st.count, [st.psps_n]]).astype(np.int32)
         stack_f = np.concatenate([st.m0, st.spacing, st.h]).astype(np.float32)
         return self._buf(stack_i), self._buf(stack_f)
 
@@ -477,6 +477,7 @@ class OpenCLBackend(KernelBackend):
             np.int32(n_pts),
             sh.inv_delta,
             sh.n,
+            np.int32(st.psps_n),
         )
 
     def _pairs(self, w, K, m0, spacing, h, n):

@@ -133,6 +133,8 @@ class StackTable:
     m0: np.ndarray
     spacing: np.ndarray
     h: np.ndarray
+    #: order of H in the PSPS basis (`Params.psps_n`; the sheets' order is SheetTable.n)
+    psps_n: int = 2
 
 
 @dataclass
@@ -142,6 +144,7 @@ class ModelPlan:
     n: int
     delta: float
     tau: float
+    psps_n: int = 2
 
     # the figures bench/ reports
     @property
@@ -219,13 +222,14 @@ def pack_sheets(
     )
 
 
-def _stack_table(first, count, m0, spacing, h) -> StackTable:
+def _stack_table(first, count, m0, spacing, h, psps_n: int) -> StackTable:
     return StackTable(
         first=np.asarray(first, np.int32),
         count=np.asarray(count, np.int32),
         m0=np.asarray(m0, np.float32),
         spacing=np.asarray(spacing, np.float32),
         h=np.asarray(h, np.float32),
+        psps_n=int(psps_n),
     )
 
 
@@ -243,10 +247,11 @@ def plan_model(model: Model, *, nbins: int = DEFAULT_NBINS) -> ModelPlan:
     spacing = np.asarray(spacing, dtype=np.float64)
     return ModelPlan(
         sheets=pack_sheets(sheets, p.delta, int(p.n), nbins=nbins),
-        stacks=_stack_table(first, count, m0, spacing, p.tau * spacing / 2.0),
+        stacks=_stack_table(first, count, m0, spacing, p.tau * spacing / 2.0, int(p.psps_n)),
         n=int(p.n),
         delta=float(p.delta),
         tau=float(p.tau),
+        psps_n=int(p.psps_n),
     )
 
 
@@ -254,8 +259,11 @@ def plan_model(model: Model, *, nbins: int = DEFAULT_NBINS) -> ModelPlan:
 pack_model = plan_model
 
 
-def plan_stack(stack: Stack, *, delta: float, n: int, tau: float) -> tuple[SheetTable, StackTable]:
-    """Tables of one stack alone (primitive calls): its sheets are global sheets 0..K-1."""
+def plan_stack(
+    stack: Stack, *, delta: float, n: int, tau: float, psps_n: int | None = None
+) -> tuple[SheetTable, StackTable]:
+    """Tables of one stack alone (primitive calls): its sheets are global sheets 0..K-1
+    (``psps_n``: the order of the PSPS basis, ``None``: ``n``)."""
     table = pack_sheets(stack.sheets, delta, n)
     a = stack.axis
     first, count, m0, spacing, h = [0] * 3, [0] * 3, [0.0] * 3, [1.0] * 3, [0.5] * 3
@@ -263,7 +271,7 @@ def plan_stack(stack: Stack, *, delta: float, n: int, tau: float) -> tuple[Sheet
     m0[a] = stack.first_knot
     spacing[a] = stack.spacing
     h[a] = tau * stack.spacing / 2.0
-    return table, _stack_table(first, count, m0, spacing, h)
+    return table, _stack_table(first, count, m0, spacing, h, n if psps_n is None else psps_n)
 
 
 def stack_params(stack: Stack, tau: float) -> tuple[int, float, float, float]:
@@ -297,7 +305,7 @@ def digest(model: Model) -> str:
     p = model.params
     sheets = [*model.views, *(s for st in model.stacks for s in st.sheets)]
     rings = [r for s in sheets for r in s.rings]
-    h.update(repr((p.n, p.delta, p.tau, p.eps)).encode())
+    h.update(repr((p.n, p.delta, p.tau, p.eps, p.psps_n)).encode())
     for st in model.stacks:
         h.update(repr((st.axis, st.spacing, len(st.sheets))).encode())
         h.update(np.ascontiguousarray(st.positions, dtype=np.float64).tobytes())
@@ -340,7 +348,9 @@ def plan_axis(
     st = mp.stacks
     K = int(st.count[axis])
     if need_stacks and K > 0 and n_w:
-        k, wt = pairs(w, K, float(st.m0[axis]), float(st.spacing[axis]), float(st.h[axis]), mp.n)
+        k, wt = pairs(
+            w, K, float(st.m0[axis]), float(st.spacing[axis]), float(st.h[axis]), mp.psps_n
+        )
         idx = np.asarray(k, np.int64).reshape(-1, 1) + np.array([0, 1])  # PSPS index 0..K+1
         wt = np.asarray(wt, np.float32).reshape(-1, 2)
         gid = int(st.first[axis]) + idx - 1

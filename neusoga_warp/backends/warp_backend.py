@@ -369,6 +369,7 @@ class WarpBackend(KernelBackend):
         s.m0 = wp.vec3(*[float(x) for x in st.m0])
         s.spacing = wp.vec3(*[float(x) for x in st.spacing])
         s.h = wp.vec3(*[float(x) for x in st.h])
+        s.n = int(st.psps_n)
         return s
 
     def _upload_model(self, mp: ModelPlan):

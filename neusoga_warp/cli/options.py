@@ -33,6 +33,8 @@ __all__ = [
 
 PARAM_HELP = {
     "n": "smoothness order of H(s, n), 1..8 (C^(n-1))",
+    "psps_n": "smoothness order of H in the PSPS blend between slices, 1..8 (1: a linear "
+    "loft from slice to slice; n as in SPEC 4 terraces the surface at every slice)",
     "delta_px": "contour smoothing width delta, in raster pixels (0: from the data)",
     "eps": "CSG soft-min blending radius eps (field units)",
     "tau": "PSPS transition fraction tau, in (0, 1]",

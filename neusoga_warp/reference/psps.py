@@ -66,7 +66,9 @@ def psps_support(w, positions, spacing: float, *, tau: float = 1.0, n: int = 2) 
     return out
 
 
-def stack_field(stack, points, *, delta: float, n: int = 2, tau: float = 1.0) -> np.ndarray:
+def stack_field(
+    stack, points, *, delta: float, n: int = 2, tau: float = 1.0, psps_n: int | None = None
+) -> np.ndarray:
     """F_a(p) = sum_{i=1..K} B_i(w) F_i(u, v) for a `neusoga_warp.model.Stack`.
 
     Parameters
@@ -75,6 +77,9 @@ def stack_field(stack, points, *, delta: float, n: int = 2, tau: float = 1.0) ->
         ``axis``, ``positions`` (K,), ``spacing``, ``sheets`` (K).
     points : (p, 3) float
         Normalized coordinates.
+    n, psps_n : int
+        The order of H in the sheets, and in the basis B_i (``None``: ``n``,
+        SPEC 4 as written; `neusoga_warp.model.Params.psps_n`).
 
     Returns
     -------
@@ -82,7 +87,8 @@ def stack_field(stack, points, *, delta: float, n: int = 2, tau: float = 1.0) ->
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     ua, va = PLANE_AXES[stack.axis]
-    B = psps_weights(points[:, stack.axis], stack.positions, stack.spacing, tau=tau, n=n)
+    pn = n if psps_n is None else psps_n
+    B = psps_weights(points[:, stack.axis], stack.positions, stack.spacing, tau=tau, n=pn)
     out = np.zeros(len(points))
     for i, sheet in enumerate(stack.sheets, start=1):
         sel = np.flatnonzero(B[:, i] > 0.0)

@@ -186,8 +186,8 @@ def explain_point(model: Model, point, *, consensus: str | None = None) -> dict:
         ua, va = PLANE_AXES[a]
         uv = q[[ua, va]]
         w = q[a]
-        B = ref.psps_weights([w], st.positions, st.spacing, tau=prm.tau, n=prm.n)[0]
-        support = ref.psps_support([w], st.positions, st.spacing, tau=prm.tau, n=prm.n)[0]
+        B = ref.psps_weights([w], st.positions, st.spacing, tau=prm.tau, n=prm.psps_n)[0]
+        support = ref.psps_support([w], st.positions, st.spacing, tau=prm.tau, n=prm.psps_n)[0]
         K = len(st.sheets)
         terms = []
         for i in support:
@@ -241,6 +241,7 @@ def explain_point(model: Model, point, *, consensus: str | None = None) -> dict:
         "eps": prm.eps,
         "delta": prm.delta,
         "n": prm.n,
+        "psps_n": prm.psps_n,
         "tau": prm.tau,
         "views": views,
         "stacks": stacks,
