@@ -45,8 +45,9 @@ HALF = np.array([0.6, 0.4, 0.3])  # box half-extents: three distinct variances
 IOU_MIN_PCA = {"hull": 0.96, "intersection": 0.985, "vote": 0.97}
 #: least IoU gain of pca over axes on the rotated box (measured 0.206, 0.056, 0.066 with
 #: the raster contours; about 0.19, 0.01, 0.008-0.017 with rings fitted to the points, issue 14:
-#: the axes frame itself got better)
-GAIN_MIN = {"hull": 0.15, "intersection": 0.005, "vote": 0.005}
+#: the axes frame itself got better; intersection 0.0045 with the linear loft between
+#: slices, psps_n = 1, which follows the rotated box's sloped walls better again)
+GAIN_MIN = {"hull": 0.15, "intersection": 0.002, "vote": 0.005}
 
 
 def _rot(axis, deg):
