@@ -153,7 +153,12 @@ def make_points(mesh, n, condition, seed=0):
         p = sample_mesh(mesh, 12 * n, seed=seed)
         lo, hi = mesh.bounds
         t = (p[:, 0] - lo[0]) / max(hi[0] - lo[0], 1e-12)
-        keep = rng.uniform(size=len(p)) < (0.1 + 0.9 * t)  # density 1:10 along x
+        # the keep draws come from their own stream: trimesh's sampler draws its
+        # faces from default_rng(seed) too, so the same stream's first uniforms
+        # *are* the face choices (in cumulative-area order) and `u < 0.1 + 0.9 t`
+        # would drop whole stretches of faces instead of thinning the density
+        keep_rng = np.random.default_rng([seed, 1])
+        keep = keep_rng.uniform(size=len(p)) < (0.1 + 0.9 * t)  # density 1:10 along x
         p = p[keep]
         return p[rng.permutation(len(p))[:n]]
     p = sample_mesh(mesh, n, seed=seed)

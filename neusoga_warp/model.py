@@ -31,6 +31,9 @@ AXIS_NAMES = ("x", "y", "z")
 FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
 HOLES = ("nested", "fill")  # Params.holes: slices' holes by nesting, or every enclosure filled
 FITS = ("points", "raster")  # Params.fit: rings fitted to the points, or the raster contour
+#: Params.fit_spacing: the fit's reach and smoothing follow the point spacing where each
+#: ring sample is ("local", never below the image's median) or that median alone ("global")
+FIT_SPACINGS = ("local", "global")
 FALLBACK_DELTA_PX = 1.0  # delta of a model assembled without observation (delta_px "auto")
 RING_SUBPIXEL = 64  # ring coordinates are stored in units of 1/64 pixel (`ring_unit`)
 
@@ -122,6 +125,10 @@ class Params:
     # (observe.fit); "raster" = the pixel-lattice contour (format-1 files)
     fit: str = "points"
     corner_deg: float = 50.0  # turning angle that makes a fitted vertex a corner (fit="points")
+    # the spacing the ring fit reaches and smooths over (fit="points", observe.fit):
+    # "local" = the points' spacing around each ring sample (a sparse part of a cloud
+    # with uneven density reaches farther), "global" = the image's median spacing
+    fit_spacing: str = "local"
     # slices' holes: "nested" = a region inside a boundary inside an enclosed region is a
     # hole (even-odd nesting of the dotted boundaries, observe.nesting); "fill" = SPEC
     # 6.4 as written, everything enclosed is solid
@@ -209,6 +216,10 @@ class Params:
             (
                 isinstance(self.fit, str) and self.fit in FITS,
                 f"fit must be one of {', '.join(FITS)}, got {self.fit!r}",
+            ),
+            (
+                isinstance(self.fit_spacing, str) and self.fit_spacing in FIT_SPACINGS,
+                f"fit_spacing must be one of {', '.join(FIT_SPACINGS)}, got {self.fit_spacing!r}",
             ),
             (
                 self.holes in HOLES,
@@ -511,6 +522,7 @@ class Model:
                 "sheet_px": 0,
                 "mend_px": 0,
                 "holes": "fill",
+                "fit_spacing": "global",  # (its rings were fitted to the median spacing)
             }
             params = Params(**{**old, **pd}).validate()
             views = [

@@ -204,3 +204,93 @@ def test_thin_area_equals_distance_thresholds():
         img &= rng.uniform(size=img.shape) < 0.97
         for w in (1, 2, 3):
             assert thin_area(img, w) == by_edt(img, w)
+
+
+def _ramp_circle(n, seed, r0=0.5):
+    """n points on a circle whose density falls 1:10 from +u to -u (bench's ramp), noisy."""
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0, 2 * np.pi, 20000)
+    keep = rng.uniform(size=len(th)) < 0.1 + 0.9 * (np.cos(th) + 1) / 2
+    th = th[keep][:n]
+    return r0 * np.stack([np.cos(th), np.sin(th)], axis=1) + rng.normal(0, 0.3 * P, (n, 2))
+
+
+def test_local_spacing_follows_the_ramp():
+    from neusoga_warp.observe.fit import LOCAL_MARGIN, _local_spacing
+
+    uv = _ramp_circle(400, 0) / P  # pixel units
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(uv).query(uv, k=2)
+    g = float(np.median(d[:, 1]))
+    at = _local_spacing(uv, d[:, 1], g)
+    sp = at(np.array([[-64.0, 0.0], [64.0, 0.0]]))  # the sparse end, the dense end
+    # the dense end keeps the median; the sparse end (density 0.1 of the dense one's,
+    # spacing ~3x the median's) is well above it, but the margin divides it
+    assert sp[1] == g
+    assert sp[0] > 1.4 * g
+    # uniform random points (their nearest-neighbour distances scatter ~exponentially):
+    # most places keep the median, none gets near the ramp's sparse end
+    rng = np.random.default_rng(1)
+    th = rng.uniform(0, 2 * np.pi, 800)
+    uni = 64.0 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    du, _ = cKDTree(uni).query(uni, k=2)
+    gu = float(np.median(du[:, 1]))
+    probe = 64.0 * np.stack([np.cos(th[:50]), np.sin(th[:50])], axis=1)
+    ratio = _local_spacing(uni, du[:, 1], gu)(probe) / gu
+    assert np.median(ratio) == 1.0
+    assert ratio.max() < LOCAL_MARGIN * 1.1
+
+
+def test_spread_offsets_constant_smoothing_is_the_plain_one():
+    from neusoga_warp.observe.fit import STEP_PX, _smooth_periodic, _spread_offsets
+
+    rng = np.random.default_rng(5)
+    sw, a = rng.uniform(0, 2, 200), rng.normal(0, 1, 200)
+    data = np.stack([sw * a, sw], axis=1)
+    num = _smooth_periodic(data, 2.0 / STEP_PX)
+    wide = _smooth_periodic(data, 8.0 / STEP_PX)
+    plain = (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
+    # the same operations in the same order: equal to the last bit
+    np.testing.assert_array_equal(_spread_offsets(sw, a, 2.0), plain)
+    # varying smoothing: at a sample whose smoothing is a level's, that level's value
+    sm = np.full(200, 2.0)
+    sm[100:] = 4.0  # two levels sqrt(2) apart: 2, 2.83, 4
+    out = _spread_offsets(sw, a, sm)
+    num4 = _smooth_periodic(data, 4.0 / STEP_PX)
+    wide4 = _smooth_periodic(data, 16.0 / STEP_PX)
+    at4 = (num4[:, 0] + 0.1 * wide4[:, 0]) / (num4[:, 1] + 0.1 * wide4[:, 1] + 0.05)
+    # (interpolation weights 0/1 up to rounding of log2: 1e-12)
+    np.testing.assert_allclose(out[:100], plain[:100], atol=1e-12)
+    np.testing.assert_allclose(out[100:], at4[100:], atol=1e-12)
+
+
+def test_sparse_gap_is_bridged_not_dented():
+    # 400 points on a 64 px circle, density 1:10: on the sparse side the closing
+    # leaves scallops between far-apart points; the fit bridges them
+    uv = _ramp_circle(400, 0)
+    sol = solidify(rasterize(uv, R), radius_cap=6, open_radius_cap=24, chord_factor=2.0, sheet_px=1)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    errs = {}
+    for bridge in (False, True):
+        import neusoga_warp.observe.fit as fit_mod
+
+        orig = fit_mod.fit_ring
+
+        def patched(*a, _o=orig, _b=bridge, **k):
+            return _o(*a, bridge=_b, **k)
+
+        fit_mod.fit_ring = patched
+        try:
+            rings = fit_rings(dense, uv, pixel=P, tol_px=0.05)
+        finally:
+            fit_mod.fit_ring = orig
+        assert len(rings) == 1
+        s = _on_polygon(rings[0])
+        err = (np.hypot(*s.T) - 0.5) / P
+        errs[bridge] = err[s[:, 0] < -0.25]  # the sparse side
+    # without the bridge a scallop dents the ring by > 5 px; with it < 4.5 px, and
+    # the sparse side's rms error drops by a third
+    assert errs[False].min() < -5.0
+    assert errs[True].min() > -4.5
+    assert np.sqrt(np.mean(errs[True] ** 2)) < 0.7 * np.sqrt(np.mean(errs[False] ** 2))

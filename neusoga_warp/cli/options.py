@@ -46,6 +46,8 @@ PARAM_HELP = {
     "half the point spacing)",
     "fit": "rings fitted to the points as control polygons, or the raster contour",
     "corner_deg": "turning angle (degrees) that keeps a fitted vertex as a sharp corner",
+    "fit_spacing": "fit=points: the fit's reach and smoothing follow the point spacing "
+    "around each ring sample (local; never below the image's median) or the median (global)",
     "holes": "slices' holes: nested (a boundary inside an enclosed region bounds a hole, "
     "even-odd) or fill (everything a boundary encloses is solid, SPEC 6.4)",
     "radius": "fixed closing radius in pixels (default: adaptive)",
@@ -70,6 +72,7 @@ PARAM_HELP = {
 PARAM_CHOICES = {
     "frame": ["axes", "pca"],
     "fit": ["points", "raster"],
+    "fit_spacing": ["local", "global"],
     "holes": ["nested", "fill"],
 }
 

@@ -168,6 +168,7 @@ def trace_rings(
         w=w,
         tol_px=params.simplify_px,
         corner_deg=params.corner_deg,
+        local=params.fit_spacing == "local",
         outer=uv is not None and w is None,
         solid=solid,
         solid_offset=offset,

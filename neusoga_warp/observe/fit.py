@@ -64,6 +64,15 @@ TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at lea
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
+#: a fitted ring sample with no point within this many pixels has no support; runs
+#: of them are bridged (`_bridge_gaps`)
+BRIDGE_NEAR_PX = 2.0
+BRIDGE_MAX_PX = 32.0  # the longest chord a bridge spans, pixels
+LOCAL_PROBES = 16  # spacing probes whose median nearest-neighbour distance is the local spacing
+#: the local spacing counts from this many times the image's median spacing on (below
+#: it, the median itself: the spacing of an evenly sampled surface varies ~1.5x across
+#: a slab with its slope, and the fit there stays what the median made it)
+LOCAL_MARGIN = 1.5
 SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
 MAX_SLAB_POINTS = 100_000  # most points a slab's fit reads (an even subsample beyond)
 MAX_VIEW_POINTS = 1_000_000  # most points a view's fit reads
@@ -145,6 +154,7 @@ def fit_ring(
     tol: float,
     outer: bool = False,
     depth=None,
+    bridge: bool = True,
 ) -> np.ndarray | None:
     """One dense ring (pixel units) -> its control polygon (pixel units), or None if degenerate.
 
@@ -163,22 +173,26 @@ def fit_ring(
     tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
     nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)
     fitted = s
+    bridged = None
     if tree is not None and len(pts):
         k = min(NEIGHBOURS, len(pts))
+        if callable(reach):  # the point spacing where each sample is (`fit_rings`)
+            reach, sigma_t, smooth = reach(s)
+        reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (m,))
+        sigma_t = np.broadcast_to(np.asarray(sigma_t, dtype=np.float64), (m,))
         # one query (reach widened by the largest offset a pass may add), two passes
-        dist, idx = tree.query(s, k=k, distance_upper_bound=2.0 * reach)
-        near = np.isfinite(dist)
+        dist, idx = tree.query(s, k=k, distance_upper_bound=2.0 * float(reach.max()))
+        near = dist < 2.0 * reach[:, None]
         idx = np.where(near, idx, 0)
         d0 = pts[idx] - s[:, None, :]
         o0 = (d0 * nrm[:, None, :]).sum(axis=2)
         t = (d0 * tan[:, None, :]).sum(axis=2)
-        gt = np.where(near, np.exp(-0.5 * (t / sigma_t) ** 2), 0.0)
+        gt = np.where(near, np.exp(-0.5 * (t / sigma_t[:, None]) ** 2), 0.0)
         x = np.where(near, w[idx], 0.0) if w is not None else None
         off = np.zeros(m)
-        sig = smooth / STEP_PX
         for _ in range(2):
             o = o0 - off[:, None]
-            g = np.where(np.abs(o) < reach, gt, 0.0)
+            g = np.where(np.abs(o) < reach[:, None], gt, 0.0)
             sw = g.sum(axis=1)
             sy = (g * o).sum(axis=1)
             a = sy / np.maximum(sw, 1e-12)
@@ -195,12 +209,7 @@ def fit_ring(
                 b = (sw * sxy - sx * sy) / np.maximum(var + lam, 1e-12)
                 a = (sy - b * sx) / np.maximum(sw, 1e-12)
             a = np.clip(a, -reach, reach)
-            # normalized convolution along the ring at two scales: samples with
-            # few points borrow the offset of their neighbours; none at all
-            # (far from every point) -> offset 0 (the raster's position)
-            num = _smooth_periodic(np.stack([sw * a, sw], axis=1), sig)
-            wide = _smooth_periodic(np.stack([sw * a, sw], axis=1), 4.0 * sig)
-            off = off + (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
+            off = off + _spread_offsets(sw, a, smooth)
         if depth is not None:
             # local half-thickness: the deepest point of the solid along the inward normal
             steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
@@ -209,6 +218,9 @@ def fit_ring(
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             off = np.maximum(off, -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
         fitted = s + off[:, None] * nrm
+        if bridge:
+            near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
+            fitted, bridged = _bridge_gaps(fitted, np.isfinite(near_pt))
     # corners: local maxima of |turning| above the threshold
     kw = max(2, round(CORNER_WINDOW_PX / STEP_PX))
     turn = np.abs(_turning(s, kw))
@@ -221,6 +233,8 @@ def fit_ring(
                 np.stack([np.roll(turn, j) for j in range(-kw, kw + 1)]), axis=0
             )  # local maximum over +-kw
             cand = cand[turn[cand] >= win[cand]]
+            if bridged is not None:  # a gap's mouth is no corner: the bridge took it out
+                cand = cand[~bridged[cand]]
             last = -(10**9)
             for i in cand:  # plateaus: one corner per run
                 if i - last > kw:
@@ -254,6 +268,118 @@ def fit_ring(
     if len(out) < 3:
         return None
     return _balance_chords(out, fitted, set(map(tuple, fitted[corners])) if corners else set())
+
+
+def _local_spacing(probe: np.ndarray, nn: np.ndarray, spacing: float):
+    """The point spacing around any position: a callable (m, 2) -> (m,) pixels.
+
+    ``probe``: the points whose nearest-neighbour distance ``nn`` was measured
+    (the image's even subsample, `SPACING_QUERIES`); the spacing at a position
+    is the median ``nn`` of its `LOCAL_PROBES` nearest probes, and never below
+    the image's median ``spacing`` (a denser part keeps the global smoothing:
+    the fit where points are dense is what it always was, only a sparse part
+    reaches and smooths farther, as its own spacing needs).
+    """
+    from scipy.spatial import cKDTree
+
+    ptree = cKDTree(probe)
+
+    def at(xy: np.ndarray) -> np.ndarray:
+        _, j = ptree.query(xy, k=LOCAL_PROBES)
+        return np.maximum(np.median(nn[j], axis=1) / LOCAL_MARGIN, spacing)
+
+    return at
+
+
+def _bridge_gaps(c: np.ndarray, supported: np.ndarray):
+    """The fitted ring ``c`` (m, 2) with its unsupported stretches bridged; and the mask
+    of samples the bridges moved (widened by `CORNER_WINDOW_PX`), or None.
+
+    Between two boundary points farther apart than the closing could span,
+    the raster's contour dips into the solid (a scallop, up to several px
+    deep where the cloud is sparse), and no point pulls it out: the samples
+    there have no support (``supported`` False).  Each such run of samples,
+    with a chord between its two supported ends of at most `BRIDGE_MAX_PX`,
+    is replaced by the cubic Hermite curve between those ends whose tangents
+    are the ring's own directions just outside the run, if that curve lies
+    outside the dip on average (a scallop; never pulled inward).
+    """
+    m = len(c)
+    if supported.all() or not supported.any():
+        return c, None
+    out = c.copy()
+    moved = np.zeros(m, bool)
+    # runs of unsupported samples, circularly: start at a supported sample
+    first = int(np.flatnonzero(supported)[0])
+    order = (np.arange(m) + first) % m
+    sup = supported[order]
+    edges = np.flatnonzero(np.diff(sup.astype(np.int8)))
+    kk = max(2, round(3.0 / STEP_PX))  # tangent chords of ~3 px
+    for a, b in zip(edges[::2], edges[1::2], strict=False):
+        i0, i1 = order[a], order[b + 1]  # the supported ends around the run
+        n = b - a + 1  # samples from i0 to i1 inclusive, minus one
+        if n < 3:
+            continue
+        p0, p1 = c[i0], c[i1]
+        chord = float(np.hypot(*(p1 - p0)))
+        if chord < 1e-9 or chord > BRIDGE_MAX_PX:
+            continue
+        # the directions from half a chord back: the last px before a gap already
+        # turn into the dip
+        k2 = max(kk, round(0.5 * chord / STEP_PX))
+        d0 = c[i0] - c[(i0 - k2) % m]
+        d1 = c[(i1 + k2) % m] - c[i1]
+        d0 = d0 / max(float(np.hypot(*d0)), 1e-12) * chord
+        d1 = d1 / max(float(np.hypot(*d1)), 1e-12) * chord
+        t = (np.arange(1, n) / n)[:, None]
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        curve = h00 * p0 + h10 * d0 + h01 * p1 + h11 * d1
+        idx = (i0 + np.arange(1, n)) % m
+        # outward = right of the direction of travel (CCW outer rings, CW holes)
+        e = (p1 - p0) / chord
+        nout = np.array([e[1], -e[0]])
+        if float(((curve - c[idx]) @ nout).mean()) <= 0.0:
+            continue  # not a dip
+        out[idx] = curve
+        moved[(i0 + np.arange(-kw_corner(), n + kw_corner() + 1)) % m] = True
+    return out, (moved if moved.any() else None)
+
+
+def kw_corner() -> int:
+    """The corner window in samples (`CORNER_WINDOW_PX`)."""
+    return max(2, round(CORNER_WINDOW_PX / STEP_PX))
+
+
+def _spread_offsets(sw: np.ndarray, a: np.ndarray, smooth) -> np.ndarray:
+    """Offsets ``a`` (weights ``sw``) smoothed along the ring by normalized convolution.
+
+    Two scales, ``smooth`` and 4x (pixels, sigma along the arc): samples with
+    few points borrow the offset of their neighbours; none at all (far from
+    every point) -> offset 0 (the raster's position).  ``smooth`` may vary
+    along the ring (one value per sample, from the local point spacing): the
+    result is interpolated, in log sigma, between the smoothings at the
+    scales ``smooth.min() * sqrt(2)^j`` that bracket each sample's value.
+    """
+    data = np.stack([sw * a, sw], axis=1)
+
+    def at(sigma_px: float) -> np.ndarray:
+        num = _smooth_periodic(data, sigma_px / STEP_PX)
+        wide = _smooth_periodic(data, 4.0 * sigma_px / STEP_PX)
+        return (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
+
+    smooth = np.asarray(smooth, dtype=np.float64)
+    lo, hi = float(smooth.min()), float(smooth.max())
+    if hi <= lo * 1.0001:
+        return at(lo)
+    steps = math.ceil(2.0 * math.log2(hi / lo))  # levels sqrt(2) apart
+    levels = [at(lo * 2.0 ** (j / 2.0)) for j in range(steps + 1)]
+    pos = np.minimum(2.0 * np.log2(smooth / lo), steps)
+    j0 = np.minimum(np.floor(pos).astype(np.int64), steps - 1)
+    f = pos - j0
+    stack = np.stack(levels)
+    cols = np.arange(len(sw))
+    return (1.0 - f) * stack[j0, cols] + f * stack[j0 + 1, cols]
 
 
 def _balance_chords(poly: np.ndarray, curve: np.ndarray, fixed: set) -> np.ndarray:
@@ -306,6 +432,7 @@ def fit_rings(
     outer: bool = False,
     solid: np.ndarray | None = None,
     solid_offset: tuple[int, int] = (0, 0),
+    local: bool = True,
 ) -> list[np.ndarray]:
     """Dense traced rings (plane coordinates) -> control polygons fitted to the points ``uv``.
 
@@ -338,6 +465,11 @@ def fit_rings(
         (the ring moves inward by at most the local half-thickness minus
         ``MIN_HALF_PX``), so a panel that observation thickened to 3 px is not
         pulled back onto its single line of points.
+    local : bool
+        The reach, the tangential weight and the offset smoothing follow the
+        point spacing *where each ring sample is* (`_local_spacing`: never
+        below the image's median spacing) instead of that median alone
+        (`Params.fit_spacing`).
 
     Returns
     -------
@@ -349,6 +481,7 @@ def fit_rings(
 
     tree, pts, wp = None, None, None
     spacing = 1.0
+    local_spacing = None
     if uv is not None and len(uv) > (cap := MAX_VIEW_POINTS if outer else MAX_SLAB_POINTS):
         # a very dense image (10^7 points: a slab holds ~5 10^5, a view all of
         # them): an even subsample (every k-th point) still has tens of points per
@@ -366,14 +499,28 @@ def fit_rings(
         # the median nearest-neighbour distance of at most ~SPACING_QUERIES points
         # (every k-th): the median of all of them to well under 1% (a 100k-point view:
         # 0.3 s of queries -> 6 ms)
-        d, _ = tree.query(pts[:: max(1, len(pts) // SPACING_QUERIES)], k=2)
+        probe = pts[:: max(1, len(pts) // SPACING_QUERIES)]
+        d, _ = tree.query(probe, k=2)
         spacing = float(np.median(d[:, 1]))
         wp = None if w is None else np.asarray(w, dtype=np.float64) / pixel
+        if local and len(probe) > LOCAL_PROBES:
+            local_spacing = _local_spacing(probe, d[:, 1], spacing)
     # the control polygon's tolerance: at least tol_px, and at least a fraction
     # of the point spacing (the fitted curve is not known better than that)
     tol = max(tol_px, TOL_SPACINGS * spacing)
     reach = reach_px if reach_px is not None else float(np.clip(2.5 * spacing, 2.0, 8.0))
     sigma_t = float(np.clip(spacing, 1.0, 4.0))
+    smooth = max(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * spacing)
+    if local_spacing is not None and reach_px is None:
+
+        def reach(samples):  # (m, 2) ring samples -> their reach, sigma_t, smoothing
+            sp = local_spacing(samples)
+            return (
+                np.clip(2.5 * sp, 2.0, 8.0),
+                np.clip(sp, 1.0, 4.0),
+                np.maximum(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * sp),
+            )
+
     depth = None
     if solid is not None:
         from scipy import ndimage
@@ -401,7 +548,7 @@ def fit_rings(
             wp,
             reach=reach,
             sigma_t=sigma_t,
-            smooth=max(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * spacing),
+            smooth=smooth,
             corner_deg=corner_deg,
             tol=tol,
             outer=outer,
