@@ -903,17 +903,16 @@ def config_from_args(args) -> BenchConfig:
         from .errors import NeusogaError
 
         raise NeusogaError("--repeat must be >= 1 and --warmup >= 0")
-    # an unknown backend id is a one-line error before any work, not a traceback later
-    for bid in [
-        *args.backends,
-        *([] if args.e2e_backend in ("best", "auto") else [args.e2e_backend]),
-    ]:
+    # an unknown end-to-end backend id is a one-line error before any work, not a
+    # traceback after the comparison (an unknown id in --backends is reported as
+    # skipped, like an absent backend)
+    if args.e2e_backend not in ("best", "auto"):
         try:
-            parse_bench_id(bid)
+            parse_bench_id(args.e2e_backend)
         except ValueError as exc:
             from .errors import NeusogaError
 
-            raise NeusogaError(str(exc)) from None
+            raise NeusogaError(f"--e2e-backend: {exc}") from None
     # every BenchConfig field is an option of the same name (add_arguments)
     values = {f.name: getattr(args, f.name) for f in fields(BenchConfig)}
     values["max_memory"] = parse_memory(args.max_memory) if args.max_memory else None

@@ -238,10 +238,10 @@ def test_every_command_is_registered():
     }
 
 
-@pytest.mark.parametrize("args", [["--e2e-backend", "warp"], ["--backends", "cuda-please"]])
+@pytest.mark.parametrize("args", [["--e2e-backend", "warp"], ["--e2e-backend", "cuda-please"]])
 def test_bench_unknown_backend_is_one_line(args, tmp_path):
     # refused before any work: no traceback, no JSON written
-    rc, out, err = run("bench", *args, "--skip-backends", "--json", str(tmp_path / "b.json"))
+    rc, _out, err = run("bench", *args, "--skip-backends", "--json", str(tmp_path / "b.json"))
     assert rc == 2
     assert err.strip().count("\n") == 0 and "unknown bench backend" in err
     assert "Traceback" not in err and not (tmp_path / "b.json").exists()
