@@ -429,6 +429,20 @@ NEU_INLINE float8 blend_row8(__global const float *plane, __global const int *sl
     return acc;
 }
 
+/* F_z at 8 consecutive z of one (x, y) column: each lane has its own PSPS taps. */
+NEU_INLINE float8 blend_z8(__global const float *plane, __global const int *slot,
+                           __global const float *wt, int iz, size_t stride, size_t off)
+{
+    return (float8)(blend(plane, slot, wt, iz, stride, off),
+                    blend(plane, slot, wt, iz + 1, stride, off),
+                    blend(plane, slot, wt, iz + 2, stride, off),
+                    blend(plane, slot, wt, iz + 3, stride, off),
+                    blend(plane, slot, wt, iz + 4, stride, off),
+                    blend(plane, slot, wt, iz + 5, stride, off),
+                    blend(plane, slot, wt, iz + 6, stride, off),
+                    blend(plane, slot, wt, iz + 7, stride, off));
+}
+
 NEU_INLINE void grid_voxel8(__global const float *plane_x, __global const float *plane_y,
                             __global const float *plane_z, __global const int *slot_x,
                             __global const int *slot_y, __global const int *slot_z,
@@ -451,14 +465,7 @@ NEU_INLINE void grid_voxel8(__global const float *plane_x, __global const float 
     if (parts || mode != MODE_HULL) {
         fx = blend_row8(plane_x, slot_x, wt_x, ix, sx, ox);
         fy = blend_row8(plane_y, slot_y, wt_y, iy, sy, oy);
-        fz = (float8)(blend(plane_z, slot_z, wt_z, iz, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 1, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 2, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 3, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 4, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 5, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 6, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 7, sz, oz));
+        fz = blend_z8(plane_z, slot_z, wt_z, iz, sz, oz);
     }
     const size_t o = ((size_t)ix * ny + iy) * nz + iz;
     NEU_ST8(out_f + o, consensus8(side, front, top, fx, fy, fz, mode, eps));
@@ -656,14 +663,7 @@ NEU_INLINE void grid_voxel8s(__global const float *plane_x, __global const float
     if (mode != MODE_HULL) {
         fx = blend_row8(plane_x, slot_x, wt_x, ix, sx, ox);
         fy = blend_row8(plane_y, slot_y, wt_y, iy, sy, oy);
-        fz = (float8)(blend(plane_z, slot_z, wt_z, iz, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 1, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 2, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 3, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 4, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 5, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 6, sz, oz),
-                      blend(plane_z, slot_z, wt_z, iz + 7, sz, oz));
+        fz = blend_z8(plane_z, slot_z, wt_z, iz, sz, oz);
         ps = neu_bin8(fx, 0) + neu_bin8(fy, 1) + neu_bin8(fz, 2);
     }
     if (mode == MODE_HULL) {

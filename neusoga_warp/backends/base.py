@@ -306,3 +306,18 @@ def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
 
 def _f32(x) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x, dtype=np.float64), dtype=np.float32)
+
+
+def writable_volume(a, shape, align: int = 1) -> bool:
+    """Can a kernel write a float32 volume of ``shape`` straight into ``a``?  C-order,
+    writeable, and its data on an ``align``-byte boundary (PoCL's plain float8
+    kernels store aligned 32-byte vectors into a USE_HOST_PTR buffer: an np.empty
+    volume, 16-byte aligned, crashes them; Warp and the skipping kernels need none)."""
+    return (
+        isinstance(a, np.ndarray)
+        and a.dtype == np.float32
+        and a.shape == tuple(shape)
+        and a.flags.c_contiguous
+        and a.flags.writeable
+        and a.ctypes.data % align == 0
+    )

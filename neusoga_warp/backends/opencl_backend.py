@@ -59,7 +59,7 @@ import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from .base import KernelBackend, aligned_empty
+from .base import KernelBackend, aligned_empty, writable_volume
 from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, opencl_source_prelude, plane_axes
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
@@ -250,22 +250,6 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
             _PROGRAMS[key] = prg
             BUILD_COUNT += 1
         return prg
-
-
-def _fits(a: np.ndarray, shape, align: int) -> bool:
-    """Can the kernels write a float32 volume of ``shape`` straight into ``a``?  Its
-    data must start on an ``align``-byte boundary: PoCL uses a USE_HOST_PTR buffer
-    in place, and the plain float8 kernels store aligned 32-byte vectors into it
-    (an np.empty volume, 16-byte aligned, crashes them; the skipping kernels
-    store unaligned vectors)."""
-    return (
-        isinstance(a, np.ndarray)
-        and a.dtype == np.float32
-        and a.shape == tuple(shape)
-        and a.flags.c_contiguous
-        and a.flags.writeable
-        and a.ctypes.data % align == 0
-    )
 
 
 @dataclass
@@ -626,7 +610,11 @@ class OpenCLBackend(KernelBackend):
         # into the caller's slab (skip=False: as before, a copy); the skipping voxel
         # kernels store unaligned vectors, the plain float8 ones aligned
         align = 4 if self.skip and not parts else self.host_align
-        dest = out if self.skip and out is not None and _fits(out, bp.grid.shape, align) else None
+        dest = (
+            out
+            if self.skip and out is not None and writable_volume(out, bp.grid.shape, align)
+            else None
+        )
         field, out = self._host_out(bp.grid.shape, dest)
         extra, outp = self._host_out((6, *bp.grid.shape)) if parts else (None, self._out(4))
         vec = self.vectorize and nz % 8 == 0

@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
 from ..reference.consensus import CONSENSUS_CODES
-from .base import PART_NAMES, KernelBackend
+from .base import PART_NAMES, KernelBackend, writable_volume
 from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, plane_axes
 
 log = logging.getLogger("neusoga_warp")
@@ -188,17 +188,6 @@ def _thread_count(threads: int | None) -> int:
     if threads < 1:
         raise NeusogaError(f"thread count must be >= 1, got {threads}")
     return int(threads)
-
-
-def _fits(a: np.ndarray, shape) -> bool:
-    """Can kernels write a float32 volume of ``shape`` straight into ``a``?"""
-    return (
-        isinstance(a, np.ndarray)
-        and a.dtype == np.float32
-        and a.shape == tuple(shape)
-        and a.flags.c_contiguous
-        and a.flags.writeable
-    )
 
 
 class WarpBackend(KernelBackend):
@@ -516,7 +505,12 @@ class WarpBackend(KernelBackend):
         ks = wf.MODE_KERNELS[CONSENSUS_CODES[mode]]
         size = bp.grid.size
         host = None  # write straight into the caller's slab (skip=False: as before, a copy)
-        if out is not None and self._dev.is_cpu and self.skip and _fits(out, bp.grid.shape):
+        if (
+            out is not None
+            and self._dev.is_cpu
+            and self.skip
+            and writable_volume(out, bp.grid.shape)
+        ):
             host = out
         if not parts and self._dev.is_cpu and self.skip:  # rows in native code
             res = self._run(ks["grid_rows"], nx * ny, lambda o: [gp, o, eps], (size,), nz, host)
