@@ -26,8 +26,14 @@ from neusoga_warp.model import Model, Sheet, Stack
 FIELD_ATOL = 1e-4
 
 
+#: the NumPy backend evaluates the float64 reference itself: it matches the fixtures
+#: but for the last bits NumPy's ufuncs round differently from release to release
+#: (numpy 2.4 moved 1.6% of the order-3 transition values by one ulp, 5.6e-17)
+NUMPY_ATOL = 1e-12
+
+
 def atol_for(backend) -> float:
-    return 0.0 if backend.name == "numpy" else FIELD_ATOL
+    return NUMPY_ATOL if backend.name == "numpy" else FIELD_ATOL
 
 
 def test_transition_fixture(backend):
