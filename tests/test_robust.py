@@ -390,3 +390,28 @@ def test_mend_slice_and_mend_stack_agree():
     assert len(sheet2.rings) == len(own) == 1
     np.testing.assert_array_equal(sheet2.rings[0], own[0])
     assert mend_slice(task, None, None, None)[0].rings == []
+
+
+def test_mend_between_fills_a_thin_walls_gap_but_not_a_thin_sliver():
+    """A wall 2 px thick seen edge-on, with a gap in this slice only: the gap is
+    mended (the opening alone removes so thin a strip); a 1-2 px sliver along the
+    slice's own boundary is not (`mend_between`, thin walls)."""
+    from neusoga_warp.observe.solidify import mend_between
+
+    wall = np.zeros((120, 120), bool)
+    wall[10:110, 40:42] = True  # 2 px thick, 100 px long
+    blob = np.zeros_like(wall)
+    blob[20:60, 70:100] = True
+    prev = nxt = wall | blob
+    cur = prev.copy()
+    cur[50:70, 40:42] = False  # the wall's dots left a 20 px gap here
+    out = mend_between(prev, cur, nxt, 2)
+    assert out is not None and np.array_equal(out, prev)
+    # a gap shorter than 2 w + 1 px is the closing's job, and stays
+    short = prev.copy()
+    short[50:54, 40:42] = False
+    assert mend_between(prev, short, nxt, 2) is None
+    # neighbours 1-2 px wider than the slice all round: slivers only, left alone
+    big = np.zeros_like(wall)
+    big[18:62, 68:102] = True
+    assert mend_between(big, blob, big, 2) is None

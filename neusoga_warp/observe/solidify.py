@@ -524,6 +524,16 @@ def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> 
     two solids that lies within one slice and is empty there is filled too:
     it is thinner than two slice spacings, which the slabs (each
     ``2 gamma`` spacings thick) cannot resolve anyway.
+
+    Thin walls.  A wall one to three pixels thick seen edge-on is a dotted
+    line in a sparse slab (the bathtub's single-panel sides at 10k points);
+    where its dots leave a gap in this slice but not in the two beside it,
+    the candidate is a strip as thin as the wall, which the opening removes.
+    So a component of the candidates that the opening removed is added too
+    when it reaches more than ``2 w`` px from ``cur``'s solid: a sliver along
+    ``cur``'s own boundary never does, a wall's missing stretch does along
+    its middle.  (Bathtub at 10k points: F@1% 0.848 -> 0.862; the other dev
+    shapes within 0.001.)
     """
     if w <= 0:
         return None
@@ -533,12 +543,34 @@ def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> 
         return None
     # the opening on the bounding box of the candidates only (slivers are common)
     sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    opened = _opening(np.pad(add[sl], w + 1), w)
+    cand = add[sl]
+    opened = _opening(np.pad(cand, w + 1), w)[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+    rest = cand & ~opened
+    if rest.any():
+        opened |= _far_parts(rest, cur, sl, 2 * w)
     if not opened.any():
         return None
     out = cur.copy()
-    out[sl] |= opened[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+    out[sl] |= opened
     return out
+
+
+def _far_parts(parts: np.ndarray, solid: np.ndarray, box, g: int) -> np.ndarray:
+    """The 8-connected components of ``parts`` (the pixels ``box`` of ``solid``'s
+    frame) that hold a pixel farther than ``g`` px from ``solid``."""
+    frame = _grow(box, g, solid.shape)
+    near = dilate_disk(solid[frame], g)[
+        box[0].start - frame[0].start : box[0].stop - frame[0].start,
+        box[1].start - frame[1].start : box[1].stop - frame[1].start,
+    ]
+    far = parts & ~near
+    if not far.any():
+        return np.zeros_like(parts)
+    lab, n = ndimage.label(parts, structure=SQUARE)
+    keep = np.zeros(n + 1, bool)
+    keep[lab[far]] = True
+    keep[0] = False
+    return keep[lab]
 
 
 def thicken_sheets(solid: np.ndarray, w: int) -> np.ndarray:
