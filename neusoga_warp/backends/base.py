@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import NeusogaError
 from ..grid import GridSpec, check_output_fits, default_max_memory
+from ..memstat import big_empty
 from ..model import Model, Sheet, Stack
 from ..progress import NullProgress, Progress
 from ..reference.consensus import check_consensus
@@ -146,14 +147,10 @@ class Backend(abc.ABC):
         rows = int(max(1, min(nx, budget // max(per_row, 1))))
         if out is None:
             check_output_fits(grid, bytes_per_voxel=4 * (len(PART_NAMES) if parts else 1))
-            out = (
-                aligned_empty(grid.shape)
-                if self.writes_in_place
-                else np.empty(grid.shape, np.float32)
-            )
+            out = aligned_empty(grid.shape)
         elif out.shape != grid.shape or out.dtype != np.float32:
             raise NeusogaError(f"output array must be float32 of shape {grid.shape}")
-        extra = {k: np.empty(grid.shape, np.float32) for k in PART_NAMES[:-1]} if parts else None
+        extra = {k: big_empty(grid.shape) for k in PART_NAMES[:-1]} if parts else None
         progress = progress or NullProgress()
         progress.total = max(progress.total, nx) if progress.enabled else nx
         for i0 in range(0, nx, rows):
@@ -290,18 +287,15 @@ class KernelBackend(Backend):
         return np.concatenate(blocks)
 
 
-def aligned_empty(shape, dtype=np.float32, align: int = 4096) -> np.ndarray:
-    """An uninitialized C-order array whose data starts on an ``align``-byte boundary.
+def aligned_empty(shape, dtype=np.float32) -> np.ndarray:
+    """An uninitialized C-order array whose data starts on a page (4096-byte) boundary.
 
     `Backend.evaluate_grid` allocates its output so: CPU OpenCL devices write a
     USE_HOST_PTR buffer in place, and the float8 kernels store 32-byte vectors
-    into it (np.empty only guarantees 16-byte alignment).
+    into it (np.empty only guarantees 16-byte alignment).  Large volumes are on
+    huge pages (`memstat.big_empty`: their first write is several times cheaper).
     """
-    dtype = np.dtype(dtype)
-    n = int(np.prod(shape, dtype=np.int64))
-    raw = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
-    off = (-raw.ctypes.data) % align
-    return raw[off : off + n * dtype.itemsize].view(dtype).reshape(shape)
+    return big_empty(shape, dtype)
 
 
 def _f32(x) -> np.ndarray:
