@@ -44,7 +44,7 @@ import math
 
 import numpy as np
 
-from .simplify import approximate_polygons
+from .simplify import polygon_keep
 
 STEP_PX = 0.75  # resampling step along each ring, pixels
 SMOOTH_PX = 2.0  # Gaussian smoothing of the traced ring, pixels (sigma along the arc)
@@ -111,16 +111,35 @@ def _smooth_periodic(x: np.ndarray, sigma: float) -> np.ndarray:
     """Circular Gaussian smoothing along axis 0 (sigma in samples), by FFT."""
     if sigma <= 0:
         return x
+    return _smooth_periodic_many(x, np.array([sigma], dtype=np.float64))[0]
+
+
+def _smooth_periodic_many(x: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
+    """`_smooth_periodic` of ``x`` at every one of ``sigmas`` (> 0): (len(sigmas),) + x.shape.
+
+    One forward transform for all of them, and the kernels and inverse
+    transforms in one array each (the same operations per element as one
+    smoothing at a time).
+    """
     m = len(x)
     f = np.fft.rfftfreq(m)
-    g = np.exp(-2.0 * (math.pi * sigma * f) ** 2)
-    return np.fft.irfft(np.fft.rfft(x, axis=0) * (g[:, None] if x.ndim == 2 else g), n=m, axis=0)
+    g = np.exp(-2.0 * (math.pi * sigmas[:, None] * f) ** 2)
+    spec = np.fft.rfft(x, axis=0)
+    g = g.reshape(g.shape + (1,) * (x.ndim - 1))
+    return np.fft.irfft(spec[None] * g, n=m, axis=1)
+
+
+def _circular_pad(x: np.ndarray, k: int) -> np.ndarray:
+    """``x`` (a closed ring's samples, axis 0) with ``k`` samples of each end wrapped
+    around: entry ``i + k`` is ``x[i]``, for ``-k <= i < len(x) + k`` (``k <= len(x)``)."""
+    return np.concatenate((x[len(x) - k :], x, x[:k]))
 
 
 def _turning(c: np.ndarray, k: int) -> np.ndarray:
     """Turning angle (radians, signed: > 0 turns left) between the chords c[i-k]->c[i]->c[i+k]."""
-    a = c - np.roll(c, k, axis=0)
-    b = np.roll(c, -k, axis=0) - c
+    p = _circular_pad(c, k)
+    a = c - p[: len(c)]
+    b = p[2 * k :] - c
     cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     dot = (a * b).sum(axis=1)
     return np.arctan2(cross, dot)
@@ -169,7 +188,8 @@ def fit_ring(
     c = _resample(ring, STEP_PX)
     m = len(c)
     s = _smooth_periodic(c, SMOOTH_PX / STEP_PX)
-    tan = np.roll(s, -1, axis=0) - np.roll(s, 1, axis=0)
+    sp = _circular_pad(s, 1)
+    tan = sp[2:] - sp[:-2]
     tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
     nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)
     fitted = s
@@ -184,9 +204,11 @@ def fit_ring(
         dist, idx = tree.query(s, k=k, distance_upper_bound=2.0 * float(reach.max()))
         near = dist < 2.0 * reach[:, None]
         idx = np.where(near, idx, 0)
-        d0 = pts[idx] - s[:, None, :]
-        o0 = (d0 * nrm[:, None, :]).sum(axis=2)
-        t = (d0 * tan[:, None, :]).sum(axis=2)
+        # (the two products summed per point: the sum over an axis of two, cheaper)
+        dx = pts[:, 0][idx] - s[:, 0, None]
+        dy = pts[:, 1][idx] - s[:, 1, None]
+        o0 = dx * nrm[:, 0, None] + dy * nrm[:, 1, None]
+        t = dx * tan[:, 0, None] + dy * tan[:, 1, None]
         gt = np.where(near, np.exp(-0.5 * (t / sigma_t[:, None]) ** 2), 0.0)
         x = np.where(near, w[idx], 0.0) if w is not None else None
         off = np.zeros(m)
@@ -200,9 +222,10 @@ def fit_ring(
                 a = np.where(g > 0.1, o, -np.inf).max(axis=1)
                 a = np.where(np.isfinite(a), a, 0.0)
             elif x is not None:
-                sx = (g * x).sum(axis=1)
-                sxx = (g * x * x).sum(axis=1)
-                sxy = (g * x * o).sum(axis=1)
+                gx = g * x
+                sx = gx.sum(axis=1)
+                sxx = (gx * x).sum(axis=1)
+                sxy = (gx * o).sum(axis=1)
                 var = sw * sxx - sx * sx
                 # ridge on the slope: a narrow spread of w falls back to the mean
                 lam = sw * sw * 0.25
@@ -229,9 +252,9 @@ def fit_ring(
     if m > 6 * kw:
         cand = np.flatnonzero(turn > thr)
         if len(cand):
-            win = np.max(
-                np.stack([np.roll(turn, j) for j in range(-kw, kw + 1)]), axis=0
-            )  # local maximum over +-kw
+            win = np.lib.stride_tricks.sliding_window_view(
+                _circular_pad(turn, kw), 2 * kw + 1
+            ).max(axis=1)  # local maximum over +-kw
             cand = cand[turn[cand] >= win[cand]]
             if bridged is not None:  # a gap's mouth is no corner: the bridge took it out
                 cand = cand[~bridged[cand]]
@@ -262,12 +285,12 @@ def fit_ring(
         i1 = cuts[(j + 1) % len(cuts)]
         if i1 <= i0:
             i1 += m
-        chains.append(fitted[np.arange(i0, i1 + 1) % m])
-    simp = approximate_polygons(chains, tol)
-    out = np.concatenate([ch[:-1] for ch in simp])
-    if len(out) < 3:
+        chains.append(np.arange(i0, i1 + 1) % m)
+    keep = polygon_keep([fitted[ch] for ch in chains], tol)
+    at = np.concatenate([ch[k][:-1] for ch, k in zip(chains, keep, strict=True)])
+    if len(at) < 3:
         return None
-    return _balance_chords(out, fitted, set(map(tuple, fitted[corners])) if corners else set())
+    return _balance_chords(fitted, at, fitted[corners])
 
 
 def _local_spacing(probe: np.ndarray, nn: np.ndarray, spacing: float):
@@ -286,9 +309,17 @@ def _local_spacing(probe: np.ndarray, nn: np.ndarray, spacing: float):
 
     def at(xy: np.ndarray) -> np.ndarray:
         _, j = ptree.query(xy, k=LOCAL_PROBES)
-        return np.maximum(np.median(nn[j], axis=1) / LOCAL_MARGIN, spacing)
+        return np.maximum(_row_median(nn[j]) / LOCAL_MARGIN, spacing)
 
     return at
+
+
+def _row_median(x: np.ndarray) -> np.ndarray:
+    """``np.median(x, axis=1)`` of a small (n, k) array, from one sort (the same values: the
+    middle one, or the mean of the middle two, as the median's partition gives them)."""
+    v = np.sort(x, axis=1)
+    h = x.shape[1] // 2
+    return v[:, h] if x.shape[1] % 2 else (v[:, h - 1] + v[:, h]) / 2.0
 
 
 def _bridge_gaps(c: np.ndarray, supported: np.ndarray):
@@ -307,43 +338,77 @@ def _bridge_gaps(c: np.ndarray, supported: np.ndarray):
     m = len(c)
     if supported.all() or not supported.any():
         return c, None
-    out = c.copy()
-    moved = np.zeros(m, bool)
     # runs of unsupported samples, circularly: start at a supported sample
     first = int(np.flatnonzero(supported)[0])
     order = (np.arange(m) + first) % m
     sup = supported[order]
     edges = np.flatnonzero(np.diff(sup.astype(np.int8)))
+    runs = len(edges) // 2
+    a, b = edges[0 : 2 * runs : 2], edges[1 : 2 * runs : 2]
+    i0, i1 = order[a], order[b + 1]  # the supported ends around each run
+    n = b - a + 1  # samples from i0 to i1 inclusive, minus one
+    e = c[i1] - c[i0]
+    chord = np.hypot(e[:, 0], e[:, 1])
+    ok = (n >= 3) & (chord >= 1e-9) & (chord <= BRIDGE_MAX_PX)
+    if not ok.any():
+        return c, None
+    i0, i1, n, e, chord = i0[ok], i1[ok], n[ok], e[ok], chord[ok]
+    p0, p1 = c[i0], c[i1]
+    # the directions from half a chord back: the last px before a gap already
+    # turn into the dip
     kk = max(2, round(3.0 / STEP_PX))  # tangent chords of ~3 px
-    for a, b in zip(edges[::2], edges[1::2], strict=False):
-        i0, i1 = order[a], order[b + 1]  # the supported ends around the run
-        n = b - a + 1  # samples from i0 to i1 inclusive, minus one
-        if n < 3:
-            continue
-        p0, p1 = c[i0], c[i1]
-        chord = float(np.hypot(*(p1 - p0)))
-        if chord < 1e-9 or chord > BRIDGE_MAX_PX:
-            continue
-        # the directions from half a chord back: the last px before a gap already
-        # turn into the dip
-        k2 = max(kk, round(0.5 * chord / STEP_PX))
-        d0 = c[i0] - c[(i0 - k2) % m]
-        d1 = c[(i1 + k2) % m] - c[i1]
-        d0 = d0 / max(float(np.hypot(*d0)), 1e-12) * chord
-        d1 = d1 / max(float(np.hypot(*d1)), 1e-12) * chord
-        t = (np.arange(1, n) / n)[:, None]
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
-        curve = h00 * p0 + h10 * d0 + h01 * p1 + h11 * d1
-        idx = (i0 + np.arange(1, n)) % m
-        # outward = right of the direction of travel (CCW outer rings, CW holes)
-        e = (p1 - p0) / chord
-        nout = np.array([e[1], -e[0]])
-        if float(((curve - c[idx]) @ nout).mean()) <= 0.0:
-            continue  # not a dip
-        out[idx] = curve
-        moved[(i0 + np.arange(-kw_corner(), n + kw_corner() + 1)) % m] = True
-    return out, (moved if moved.any() else None)
+    k2 = np.maximum(kk, np.rint(0.5 * chord / STEP_PX).astype(np.int64))
+    d0 = c[i0] - c[(i0 - k2) % m]
+    d1 = c[(i1 + k2) % m] - c[i1]
+    d0 = d0 / np.maximum(np.hypot(d0[:, 0], d0[:, 1]), 1e-12)[:, None] * chord[:, None]
+    d1 = d1 / np.maximum(np.hypot(d1[:, 0], d1[:, 1]), 1e-12)[:, None] * chord[:, None]
+    # every run's interior samples in one array: run r's j-th at t = j / n_r
+    run = np.repeat(np.arange(len(n)), n - 1)
+    j = _ranges(np.ones_like(n), n - 1)
+    t = (j / n[run])[:, None]
+    h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+    h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+    curve = h00 * p0[run] + h10 * d0[run] + h01 * p1[run] + h11 * d1[run]
+    idx = (i0[run] + j) % m
+    # outward = right of the direction of travel (CCW outer rings, CW holes)
+    e = e / chord[:, None]
+    nout = np.stack([e[:, 1], -e[:, 0]], axis=1)
+    dip = _mean_positive(curve - c[idx], nout, n - 1)
+    if not dip.any():
+        return c, None
+    sel = dip[run]
+    out = c.copy()
+    out[idx[sel]] = curve[sel]
+    moved = np.zeros(m, bool)
+    kwc = kw_corner()
+    moved[_ranges(i0[dip] - kwc, n[dip] + 2 * kwc + 1) % m] = True
+    return out, moved
+
+
+def _ranges(start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(s, s + c) for s, c in zip(start, count)])`` (counts >= 0)."""
+    end = np.cumsum(count)
+    return np.arange(end[-1] if len(end) else 0) + np.repeat(start - (end - count), count)
+
+
+def _mean_positive(v: np.ndarray, nrm: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Per run of ``count`` consecutive rows of ``v`` (runs in order, counts > 0): is the
+    mean of ``v @ nrm[run]`` over the run > 0, decided exactly as
+    ``float((v[run] @ nrm[run]).mean()) > 0.0`` one run at a time decides it.
+
+    The sums are vectorized; a run whose sum is within rounding of 0 (where the
+    order of the operations could flip its sign) is decided the slow way.
+    """
+    run = np.repeat(np.arange(len(count)), count)
+    q0, q1 = v[:, 0] * nrm[run, 0], v[:, 1] * nrm[run, 1]
+    starts = np.cumsum(count) - count
+    total = np.add.reduceat(q0 + q1, starts)
+    size = np.add.reduceat(np.abs(q0) + np.abs(q1), starts)
+    out = total > 0.0
+    for r in np.flatnonzero(np.abs(total) <= 1e-9 * size):
+        rows = v[starts[r] : starts[r] + count[r]].copy()
+        out[r] = float((rows @ nrm[r]).mean()) > 0.0
+    return out
 
 
 def kw_corner() -> int:
@@ -361,41 +426,50 @@ def _spread_offsets(sw: np.ndarray, a: np.ndarray, smooth) -> np.ndarray:
     result is interpolated, in log sigma, between the smoothings at the
     scales ``smooth.min() * sqrt(2)^j`` that bracket each sample's value.
     """
-    data = np.stack([sw * a, sw], axis=1)
-
-    def at(sigma_px: float) -> np.ndarray:
-        num = _smooth_periodic(data, sigma_px / STEP_PX)
-        wide = _smooth_periodic(data, 4.0 * sigma_px / STEP_PX)
-        return (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
-
     smooth = np.asarray(smooth, dtype=np.float64)
     lo, hi = float(smooth.min()), float(smooth.max())
-    if hi <= lo * 1.0001:
-        return at(lo)
-    steps = math.ceil(2.0 * math.log2(hi / lo))  # levels sqrt(2) apart
-    levels = [at(lo * 2.0 ** (j / 2.0)) for j in range(steps + 1)]
+    steps = math.ceil(2.0 * math.log2(hi / lo)) if hi > lo * 1.0001 else 0  # sqrt(2) apart
+    sigma = [lo * 2.0 ** (j / 2.0) for j in range(steps + 1)]
+    # every level's narrow and wide (4x) smoothing from one transform; a wide one that
+    # is another level's narrow one (the same float) is made once
+    keys = [q / STEP_PX for sg in sigma for q in (sg, 4.0 * sg)]
+    uniq = sorted(set(keys))
+    sm = _smooth_periodic_many(np.stack([sw * a, sw], axis=1), np.array(uniq))
+    pick = np.searchsorted(uniq, keys)
+    num, wide = sm[pick[0::2]], sm[pick[1::2]]
+    levels = (num[:, :, 0] + 0.1 * wide[:, :, 0]) / (num[:, :, 1] + 0.1 * wide[:, :, 1] + 0.05)
+    if not steps:
+        return levels[0]
     pos = np.minimum(2.0 * np.log2(smooth / lo), steps)
     j0 = np.minimum(np.floor(pos).astype(np.int64), steps - 1)
     f = pos - j0
-    stack = np.stack(levels)
     cols = np.arange(len(sw))
-    return (1.0 - f) * stack[j0, cols] + f * stack[j0 + 1, cols]
+    return (1.0 - f) * levels[j0, cols] + f * levels[j0 + 1, cols]
 
 
-def _balance_chords(poly: np.ndarray, curve: np.ndarray, fixed: set) -> np.ndarray:
+def _balance_chords(curve: np.ndarray, at: np.ndarray, fixed: np.ndarray) -> np.ndarray:
     """Move the control vertices along their bisectors so each edge passes through its arc.
 
     Douglas-Peucker keeps vertices *on* the curve, so every edge is a chord
     on the inner side of a convex arc (and outer of a concave one): a bias of
     about a third of the tolerance.  Each edge's mean signed offset from the
     dense samples it replaced is split onto its two vertices (averaged over
-    the two edges of a vertex); corners stay where they are.
-    """
-    k = len(poly)
-    # each dense sample belongs to the edge of the vertex before it
-    from scipy.spatial import cKDTree
+    the two edges of a vertex); vertices at a corner's position (``fixed``,
+    (c, 2)) stay where they are.
 
-    _, at = cKDTree(curve).query(poly)
+    ``at``: the curve samples Douglas-Peucker kept, in ring order; the control
+    polygon is ``curve[at]``.
+    """
+    poly = curve[at]
+    k = len(poly)
+    # each dense sample belongs to the edge of the vertex before it: the vertex's own
+    # sample, the nearest one -- unless the curve repeats a vertex's exact position,
+    # where the nearest is the k-d tree's choice
+    same = (curve[:, None, 0] == poly[None, :, 0]) & (curve[:, None, 1] == poly[None, :, 1])
+    if (same.sum(axis=0) > 1).any():
+        from scipy.spatial import cKDTree
+
+        _, at = cKDTree(curve).query(poly)
     order = np.argsort(at, kind="stable")
     poly, at = poly[order], at[order]
     m = len(curve)
@@ -413,9 +487,8 @@ def _balance_chords(poly: np.ndarray, curve: np.ndarray, fixed: set) -> np.ndarr
     n_all = np.stack([e_all[:, 1], -e_all[:, 0]], axis=1) / ln_all[:, None]
     # vertex i touches edges i-1 and i; its shift is the mean of their offsets along each normal
     shift = 0.5 * (mean[:, None] * n_all + np.roll(mean[:, None] * n_all, 1, axis=0))
-    if fixed:
-        pin = np.array([tuple(p) in fixed for p in poly])
-        shift[pin] = 0.0
+    pin = ((poly[:, None, :] == fixed[None]).all(axis=2)).any(axis=1)
+    shift[pin] = 0.0
     return poly + shift
 
 

@@ -51,6 +51,12 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     if tolerance <= 0:
         return list(chains)
     chains = [np.asarray(c) for c in chains]
+    return [c[k] for c, k in zip(chains, polygon_keep(chains, tolerance), strict=True)]
+
+
+def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
+    """Which points of every chain `approximate_polygons` keeps: (K_i,) bool each
+    (``tolerance > 0``; a caller that needs the kept points' indices, not only them)."""
     if not chains:
         return []
     lens = np.array([len(c) for c in chains], np.int64)
@@ -103,4 +109,4 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
         chain[new] = True
         starts = np.concatenate((starts[split], new))
         ends = np.concatenate((new, ends[split]))
-    return [coords[offs[i] : offs[i + 1]][chain[offs[i] : offs[i + 1]]] for i in range(len(chains))]
+    return [chain[offs[i] : offs[i + 1]] for i in range(len(chains))]
