@@ -111,22 +111,24 @@ def _smooth_periodic(x: np.ndarray, sigma: float) -> np.ndarray:
     """Circular Gaussian smoothing along axis 0 (sigma in samples), by FFT."""
     if sigma <= 0:
         return x
-    return _smooth_periodic_many(x, np.array([sigma], dtype=np.float64))[0]
+    rows = np.ascontiguousarray(np.asarray(x).T)
+    return _smooth_rows(rows, np.array([sigma], dtype=np.float64))[0].T
 
 
-def _smooth_periodic_many(x: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
-    """`_smooth_periodic` of ``x`` at every one of ``sigmas`` (> 0): (len(sigmas),) + x.shape.
+def _smooth_rows(rows: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
+    """`_smooth_periodic` along the last axis of ``rows`` (C-contiguous) at every one of
+    ``sigmas`` (> 0): (len(sigmas),) + rows.shape.
 
     One forward transform for all of them, and the kernels and inverse
-    transforms in one array each (the same operations per element as one
-    smoothing at a time).
+    transforms in one array each, along contiguous lines (the same operations
+    per element as one smoothing at a time along axis 0, in fewer calls).
     """
-    m = len(x)
+    m = rows.shape[-1]
     f = np.fft.rfftfreq(m)
     g = np.exp(-2.0 * (math.pi * sigmas[:, None] * f) ** 2)
-    spec = np.fft.rfft(x, axis=0)
-    g = g.reshape(g.shape + (1,) * (x.ndim - 1))
-    return np.fft.irfft(spec[None] * g, n=m, axis=1)
+    spec = np.fft.rfft(rows, axis=-1)
+    g = g.reshape((len(sigmas),) + (1,) * (rows.ndim - 1) + (len(f),))
+    return np.fft.irfft(spec[None] * g, n=m, axis=-1)
 
 
 def _circular_pad(x: np.ndarray, k: int) -> np.ndarray:
@@ -145,11 +147,12 @@ def _turning(c: np.ndarray, k: int) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
-def _line_fit(p: np.ndarray):
-    """(centroid, unit direction) of the total-least-squares line through points p."""
-    c = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-    return c, vt[0]
+def _line_fits(p: np.ndarray):
+    """(centroids, unit directions) of the total-least-squares lines through each
+    (n, 2) point set of ``p`` (k, n, 2): the same per set as one SVD at a time."""
+    c = p.mean(axis=1)
+    _, _, vt = np.linalg.svd(p - c[:, None, :], full_matrices=False)
+    return c, vt[:, 0]
 
 
 def _intersect(c0, d0, c1, d1):
@@ -170,12 +173,13 @@ def fit_ring(
     sigma_t: float,
     smooth: float,
     corner_deg: float,
-    tol: float,
     outer: bool = False,
     depth=None,
     bridge: bool = True,
-) -> np.ndarray | None:
-    """One dense ring (pixel units) -> its control polygon (pixel units), or None if degenerate.
+) -> tuple[np.ndarray, list[int], list[np.ndarray]]:
+    """One dense ring (pixel units) -> its fitted curve (m, 2), the indices of its corners,
+    and the chains of curve indices between them that `fit_rings` reduces to the
+    control polygon (all rings of an image together).
 
     ``depth``: callable (k, 2) pixel positions -> distance (px) to the
     outside of the solid, or None; with it, the ring never moves inward by
@@ -234,12 +238,14 @@ def fit_ring(
             a = np.clip(a, -reach, reach)
             off = off + _spread_offsets(sw, a, smooth)
         if depth is not None:
-            # local half-thickness: the deepest point of the solid along the inward normal
+            # local half-thickness: the deepest point of the solid along the inward
+            # normal, where the ring moves inward (elsewhere the limit, <= 0, is moot)
+            inward = np.flatnonzero(~(off > 0.0))
             steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
-            probe = s[:, None, :] - steps[None, :, None] * nrm[:, None, :]
-            half = depth(probe.reshape(-1, 2)).reshape(m, len(steps)).max(axis=1)
+            probe = s[inward, None, :] - steps[None, :, None] * nrm[inward, None, :]
+            half = depth(probe.reshape(-1, 2)).reshape(len(inward), len(steps)).max(axis=1)
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
-            off = np.maximum(off, -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
+            off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
         fitted = s + off[:, None] * nrm
         if bridge:
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
@@ -265,15 +271,7 @@ def fit_ring(
                     last = i
             if len(corners) > 1 and corners[-1] - corners[0] > m - kw:
                 corners.pop()
-    fitted = fitted.copy()
-    for i in corners:
-        left = fitted[np.arange(i - 4 * kw, i - kw + 1) % m]
-        right = fitted[np.arange(i + kw, i + 4 * kw + 1) % m]
-        c0, d0 = _line_fit(left)
-        c1, d1 = _line_fit(right)
-        x = _intersect(c0, d0, c1, d1)
-        if x is not None and np.hypot(*(x - fitted[i])) < 3.0 * kw * STEP_PX:
-            fitted[i] = x
+    fitted = _snap_corners(fitted.copy(), corners, kw)
     # control polygon: Douglas-Peucker on the chains between corners
     if not corners:
         far = int(np.argmax(np.hypot(*(fitted - fitted[0]).T)))
@@ -286,11 +284,35 @@ def fit_ring(
         if i1 <= i0:
             i1 += m
         chains.append(np.arange(i0, i1 + 1) % m)
-    keep = polygon_keep([fitted[ch] for ch in chains], tol)
-    at = np.concatenate([ch[k][:-1] for ch, k in zip(chains, keep, strict=True)])
-    if len(at) < 3:
-        return None
-    return _balance_chords(fitted, at, fitted[corners])
+    return fitted, corners, chains
+
+
+def _snap_corners(fitted: np.ndarray, corners: list[int], kw: int) -> np.ndarray:
+    """``fitted`` with each corner, in order, put at the intersection of the lines fitted
+    to the curve on its two sides (``kw`` to ``4 kw`` samples away), if that is near.
+
+    The line fits of all corners are one batched SVD on the curve as it is; a
+    corner whose window holds a corner moved before it refits on the moved
+    curve, as one corner after another would.
+    """
+    if not corners:
+        return fitted
+    m = len(fitted)
+    ci = np.asarray(corners)
+    side = np.arange(kw, 4 * kw + 1)
+    win = np.concatenate(((ci[:, None] - side[::-1]) % m, (ci[:, None] + side) % m))
+    cen, dirs = _line_fits(fitted[win])
+    nc = len(ci)
+    moved: list[int] = []
+    for n, i in enumerate(corners):
+        c0, d0, c1, d1 = cen[n], dirs[n], cen[nc + n], dirs[nc + n]
+        if any(kw <= (i - j) % m <= 4 * kw or kw <= (j - i) % m <= 4 * kw for j in moved):
+            (c0, c1), (d0, d1) = _line_fits(fitted[win[[n, nc + n]]])
+        x = _intersect(c0, d0, c1, d1)
+        if x is not None and np.hypot(*(x - fitted[i])) < 3.0 * kw * STEP_PX:
+            fitted[i] = x
+            moved.append(i)
+    return fitted
 
 
 def _local_spacing(probe: np.ndarray, nn: np.ndarray, spacing: float):
@@ -434,10 +456,10 @@ def _spread_offsets(sw: np.ndarray, a: np.ndarray, smooth) -> np.ndarray:
     # is another level's narrow one (the same float) is made once
     keys = [q / STEP_PX for sg in sigma for q in (sg, 4.0 * sg)]
     uniq = sorted(set(keys))
-    sm = _smooth_periodic_many(np.stack([sw * a, sw], axis=1), np.array(uniq))
+    sm = _smooth_rows(np.stack([sw * a, sw]), np.array(uniq))
     pick = np.searchsorted(uniq, keys)
     num, wide = sm[pick[0::2]], sm[pick[1::2]]
-    levels = (num[:, :, 0] + 0.1 * wide[:, :, 0]) / (num[:, :, 1] + 0.1 * wide[:, :, 1] + 0.05)
+    levels = (num[:, 0] + 0.1 * wide[:, 0]) / (num[:, 1] + 0.1 * wide[:, 1] + 0.05)
     if not steps:
         return levels[0]
     pos = np.minimum(2.0 * np.log2(smooth / lo), steps)
@@ -611,10 +633,9 @@ def fit_rings(
             ij = (xy - o0).T
             return ndimage.map_coordinates(dist, ij, order=1, mode="constant", cval=0.0)
 
-    out = []
-    for r in rings:
-        r = np.asarray(r, dtype=np.float64) / pixel
-        fr = fit_ring(
+    rings = [np.asarray(r, dtype=np.float64) / pixel for r in rings]
+    fits = [
+        fit_ring(
             r,
             tree,
             pts,
@@ -623,12 +644,19 @@ def fit_rings(
             sigma_t=sigma_t,
             smooth=smooth,
             corner_deg=corner_deg,
-            tol=tol,
             outer=outer,
             depth=depth,
         )
-        if fr is None:
+        for r in rings
+    ]
+    # Douglas-Peucker on every chain of every ring at once (one pass per level)
+    keep = iter(polygon_keep([f[ch] for f, _, chains in fits for ch in chains], tol))
+    out = []
+    for r, (fitted, corners, chains) in zip(rings, fits, strict=True):
+        at = np.concatenate([ch[next(keep)][:-1] for ch in chains])
+        if len(at) < 3:
             continue
+        fr = _balance_chords(fitted, at, fitted[corners])
         a = signed_area(fr)
         if abs(a) < min_area_px or np.sign(a) != np.sign(signed_area(r)):
             continue
