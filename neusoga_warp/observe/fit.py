@@ -33,8 +33,10 @@ as a short control polygon:
    the distance between the polygon and the fitted curve; the caller chooses
    it as a fraction of the point spacing.
 
-Everything is vectorized per ring (FFT smoothing, one k-d tree query of all
-samples of a ring); an image's rings take about a millisecond each.
+Everything is vectorized per ring (FFT smoothing at every scale from one
+transform, one k-d tree query of all samples of a ring, every gap bridge and
+corner line of a ring at once) and Douglas-Peucker runs on the chains of all
+rings of an image together.
 """
 
 from __future__ import annotations
@@ -504,11 +506,12 @@ def _balance_chords(curve: np.ndarray, at: np.ndarray, fixed: np.ndarray) -> np.
     dev = ((curve - a) * nrm).sum(axis=1)
     cnt = np.bincount(seg, minlength=k)
     mean = np.bincount(seg, weights=dev, minlength=k) / np.maximum(cnt, 1)
-    e_all = np.roll(poly, -1, axis=0) - poly
+    e_all = np.concatenate((poly[1:], poly[:1])) - poly
     ln_all = np.maximum(np.hypot(e_all[:, 0], e_all[:, 1]), 1e-12)
     n_all = np.stack([e_all[:, 1], -e_all[:, 0]], axis=1) / ln_all[:, None]
     # vertex i touches edges i-1 and i; its shift is the mean of their offsets along each normal
-    shift = 0.5 * (mean[:, None] * n_all + np.roll(mean[:, None] * n_all, 1, axis=0))
+    on = mean[:, None] * n_all
+    shift = 0.5 * (on + np.concatenate((on[-1:], on[:-1])))
     pin = ((poly[:, None, :] == fixed[None]).all(axis=2)).any(axis=1)
     shift[pin] = 0.0
     return poly + shift
