@@ -150,8 +150,11 @@ def test_spread_offsets_is_the_plain_one():
         if k % 4 == 0:
             smooth = lo  # the image's median spacing alone
         else:  # a local spacing: up to 8x along the ring, its top levels sharing a sigma
-            smooth = lo * 2.0 ** (rng.uniform(0, 3.0 * (k % 4)) * (0.5 + 0.5 * np.sin(np.arange(m) / 30)))
-        np.testing.assert_array_equal(fit._spread_offsets(sw, a, smooth), plain_spread(sw, a, smooth))
+            wave = 0.5 + 0.5 * np.sin(np.arange(m) / 30)
+            smooth = lo * 2.0 ** (rng.uniform(0, 3.0 * (k % 4)) * wave)
+        np.testing.assert_array_equal(
+            fit._spread_offsets(sw, a, smooth), plain_spread(sw, a, smooth)
+        )
 
 
 def test_turning_and_window_max_are_the_rolls():
@@ -166,7 +169,8 @@ def test_turning_and_window_max_are_the_rolls():
     np.testing.assert_array_equal(p[2:] - p[:-2], np.roll(c, -1, axis=0) - np.roll(c, 1, axis=0))
     t = np.abs(ref)
     win = np.lib.stride_tricks.sliding_window_view(fit._circular_pad(t, k), 2 * k + 1).max(axis=1)
-    np.testing.assert_array_equal(win, np.max(np.stack([np.roll(t, j) for j in range(-k, k + 1)]), axis=0))
+    rolled = np.stack([np.roll(t, j) for j in range(-k, k + 1)])
+    np.testing.assert_array_equal(win, rolled.max(axis=0))
 
 
 def test_bridge_gaps_is_the_run_by_run_loop():
@@ -205,8 +209,8 @@ def test_mean_positive_decides_as_the_plain_mean():
     # runs that cancel exactly (a zero sum: decided the slow way) or nearly
     v[:2], nrm[0] = [[1.0, 0.5], [-1.0, -0.5]], [0.3, 0.7]
     v[2:5], nrm[1] = [[1e-17, 0.0], [0.1, 0.0], [-0.1, 0.0]], [1.0, 0.0]
-    starts = np.cumsum(count) - count
-    ref = [float((v[s : s + n] @ nrm[r]).mean()) > 0.0 for r, (s, n) in enumerate(zip(starts, count))]
+    runs = zip(np.cumsum(count) - count, count, strict=True)
+    ref = [float((v[s : s + n] @ nrm[r]).mean()) > 0.0 for r, (s, n) in enumerate(runs)]
     np.testing.assert_array_equal(fit._mean_positive(v, nrm, count), ref)
 
 

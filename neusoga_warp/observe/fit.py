@@ -45,6 +45,7 @@ import itertools
 import math
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .simplify import polygon_keep
 
@@ -260,9 +261,8 @@ def fit_ring(
     if m > 6 * kw:
         cand = np.flatnonzero(turn > thr)
         if len(cand):
-            win = np.lib.stride_tricks.sliding_window_view(
-                _circular_pad(turn, kw), 2 * kw + 1
-            ).max(axis=1)  # local maximum over +-kw
+            padded = _circular_pad(turn, kw)
+            win = sliding_window_view(padded, 2 * kw + 1).max(axis=1)  # local max over +-kw
             cand = cand[turn[cand] >= win[cand]]
             if bridged is not None:  # a gap's mouth is no corner: the bridge took it out
                 cand = cand[~bridged[cand]]
