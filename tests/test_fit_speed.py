@@ -244,6 +244,17 @@ def test_snap_corners_is_one_corner_after_another():
         )
 
 
+def test_dot2_is_the_sum_over_the_axis_signed_zeros_too():
+    rng = np.random.default_rng(8)
+    d = rng.choice([-0.0, 0.0, 1.5, -2.0], size=(300, 12, 2))
+    u = rng.choice([-0.0, 0.0, 0.6, -0.8], size=(300, 2))
+    ref = (d * u[:, None, :]).sum(axis=2)
+    out = fit._dot2(d[..., 0], d[..., 1], u)
+    np.testing.assert_array_equal(out, ref)
+    np.testing.assert_array_equal(np.signbit(out), np.signbit(ref))
+    assert (ref == 0).sum() > 1000
+
+
 @pytest.mark.parametrize("k", [15, 16, 17])
 def test_row_median_is_the_median(k):
     x = np.random.default_rng(k).uniform(0, 3, (500, k))

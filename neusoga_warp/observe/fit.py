@@ -150,6 +150,13 @@ def _turning(c: np.ndarray, k: int) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
+def _dot2(dx: np.ndarray, dy: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``(d * u[:, None, :]).sum(axis=2)`` for ``d = stack([dx, dy], axis=2)`` ((m, k) each,
+    ``u`` (m, 2)), without the slow reduction over an axis of two: the same sum, and
+    ``+ 0.0`` makes a zero +0 as that reduction does (-0 + -0 is -0 on its own)."""
+    return dx * u[:, 0, None] + dy * u[:, 1, None] + 0.0
+
+
 def _line_fits(p: np.ndarray):
     """(centroids, unit directions) of the total-least-squares lines through each
     (n, 2) point set of ``p`` (k, n, 2): the same per set as one SVD at a time."""
@@ -211,11 +218,10 @@ def fit_ring(
         dist, idx = tree.query(s, k=k, distance_upper_bound=2.0 * float(reach.max()))
         near = dist < 2.0 * reach[:, None]
         idx = np.where(near, idx, 0)
-        # (the two products summed per point: the sum over an axis of two, cheaper)
         dx = pts[:, 0][idx] - s[:, 0, None]
         dy = pts[:, 1][idx] - s[:, 1, None]
-        o0 = dx * nrm[:, 0, None] + dy * nrm[:, 1, None]
-        t = dx * tan[:, 0, None] + dy * tan[:, 1, None]
+        o0 = _dot2(dx, dy, nrm)
+        t = _dot2(dx, dy, tan)
         gt = np.where(near, np.exp(-0.5 * (t / sigma_t[:, None]) ** 2), 0.0)
         x = np.where(near, w[idx], 0.0) if w is not None else None
         off = np.zeros(m)
