@@ -51,7 +51,13 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     if tolerance <= 0:
         return list(chains)
     chains = [np.asarray(c) for c in chains]
-    return [c[k] for c, k in zip(chains, polygon_keep(chains, tolerance), strict=True)]
+    if not chains:
+        return []
+    dtype = np.result_type(*chains)
+    keep = polygon_keep(chains, tolerance)
+    return [
+        c.reshape(-1, 2).astype(dtype, copy=False)[k] for c, k in zip(chains, keep, strict=True)
+    ]
 
 
 def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
