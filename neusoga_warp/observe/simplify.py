@@ -53,6 +53,18 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     chains = [np.asarray(c) for c in chains]
     if not chains:
         return []
+    dtype = np.result_type(*chains)
+    keep = polygon_keep(chains, tolerance)
+    return [
+        c.reshape(-1, 2).astype(dtype, copy=False)[k] for c, k in zip(chains, keep, strict=True)
+    ]
+
+
+def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
+    """Which points of every chain `approximate_polygons` keeps: (K_i,) bool each
+    (``tolerance > 0``; a caller that needs the kept points' indices, not only them)."""
+    if not chains:
+        return []
     lens = np.array([len(c) for c in chains], np.int64)
     offs = np.concatenate(([0], np.cumsum(lens)))
     coords = np.concatenate([c.reshape(-1, 2) for c in chains]).astype(
@@ -103,4 +115,4 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
         chain[new] = True
         starts = np.concatenate((starts[split], new))
         ends = np.concatenate((new, ends[split]))
-    return [coords[offs[i] : offs[i + 1]][chain[offs[i] : offs[i + 1]]] for i in range(len(chains))]
+    return [chain[offs[i] : offs[i + 1]] for i in range(len(chains))]
