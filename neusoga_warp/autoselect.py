@@ -82,21 +82,34 @@ def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
 def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
     """``trimesh.sample.sample_surface(mesh, count, seed=seed)[0]``, bit for bit, without
     trimesh's cached per-face arrays (cross products of every face computed once, no
-    hashing of the mesh, edge vectors only of the faces drawn): a third of its time."""
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces)
-    o = v[f[:, 0]]
-    cross = np.cross(v[f[:, 1]] - o, v[f[:, 2]] - o)
-    weight_cum = np.cumsum(np.sqrt((cross**2).sum(axis=1)) / 2.0)
+    hashing of the mesh, edge vectors only of the faces drawn): a fifth of its time.
+    Coordinates are kept axis by axis, as rows of ``(3, n)`` arrays: the same products
+    and sums as trimesh's ``(n, 3)`` arithmetic, in the same order, on contiguous rows."""
+    vt = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64).T)
+    ft = np.ascontiguousarray(np.asarray(mesh.faces).T)
+    o = vt.take(ft[0], axis=1)
+    b, c = vt.take(ft[1], axis=1) - o, vt.take(ft[2], axis=1) - o
+    # |b x c|^2: np.cross's arithmetic, summed in ``(cross**2).sum(axis=1)``'s order
+    area = np.square(b[1] * c[2] - b[2] * c[1])
+    area += np.square(b[2] * c[0] - b[0] * c[2])
+    area += np.square(b[0] * c[1] - b[1] * c[0])
+    weight_cum = np.cumsum(np.sqrt(area) / 2.0)
     random = np.random.default_rng(seed).random
-    face = np.searchsorted(weight_cum, random(count) * weight_cum[-1])
-    fo = o[face]
-    vec = v[f[face, 1:]] - np.tile(fo, (1, 2)).reshape((-1, 2, 3))
-    lengths = random((len(vec), 2, 1))
-    flip = lengths.sum(axis=1).reshape(-1) > 1.0
-    lengths[flip] -= 1.0
-    lengths = np.abs(lengths)
-    return (vec * lengths).sum(axis=1) + fo
+    draw = random(count) * weight_cum[-1]
+    order = np.argsort(draw)  # sorted draws search the cumulative areas in cache order
+    face = np.empty(count, np.intp)
+    face[order] = np.searchsorted(weight_cum, draw[order])
+    lengths = random((count, 2))
+    flip = (lengths[:, 0] + lengths[:, 1] > 1.0)[:, None]
+    np.subtract(lengths, 1.0, out=lengths, where=flip)
+    np.abs(lengths, out=lengths)
+    fo = o.take(face, axis=1)
+    out = np.empty((count, 3))
+    for k in range(3):  # (v1 - o) l1 + (v2 - o) l2 + o
+        out[:, k] = (vt[k].take(ft[1].take(face)) - fo[k]) * lengths[:, 0]
+        out[:, k] += (vt[k].take(ft[2].take(face)) - fo[k]) * lengths[:, 1]
+        out[:, k] += fo[k]
+    return out
 
 
 def fit_to_points(

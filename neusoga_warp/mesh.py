@@ -83,12 +83,18 @@ def resolve_method(method: str = "auto", device: str | None = None) -> str:
 def signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
     """Enclosed volume of a closed triangle mesh, positive for outward faces
     (divergence theorem, sum of ``det(a, b, c) / 6``); a tenth of trimesh's
-    ``volume`` cost, which integrates every mass property."""
+    ``volume`` cost, which integrates every mass property.  Coordinates are
+    gathered axis by axis (rows of ``(3, n)`` arrays): a third of the time of
+    ``(n, 3)`` rows and ``np.cross``."""
     if len(faces) == 0:
         return 0.0
-    v = np.asarray(verts, dtype=np.float64)
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    return float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0
+    vt = np.ascontiguousarray(np.asarray(verts, dtype=np.float64).T)
+    ft = np.asarray(faces).T
+    a, b, c = (vt.take(ft[k], axis=1) for k in range(3))
+    det = a[0] * (b[1] * c[2] - b[2] * c[1])
+    det += a[1] * (b[2] * c[0] - b[0] * c[2])
+    det += a[2] * (b[0] * c[1] - b[1] * c[0])
+    return float(det.sum()) / 6.0
 
 
 def mesh_from_field(
@@ -383,26 +389,31 @@ def marching_cubes_chunked(
         else:
             v, f = _mc_warp(slab, level, a, device)
         del slab
-        to_global = np.empty(len(v), np.int64)
-        new = np.ones(len(v), bool)
-        if seam is not None and len(v):
+        if seam is None or not len(v):  # the first slab, or no surface: nothing to weld
+            to_global = np.arange(n_total, n_total + len(v))
+            all_v.append(v)
+            all_f.append(f)
+        else:
             # the vertices of the shared plane a, produced by both slabs from
             # the same two samples: identical positions, weld them
+            to_global = np.empty(len(v), np.int64)
+            new = np.ones(len(v), bool)
             on = np.flatnonzero(np.abs(v[:, 0] - a) <= 0.5)
             match = _weld(seam[0], seam[1], v[on])
             hit = on[match >= 0]
             to_global[hit] = match[match >= 0]
             new[hit] = False
-        n_new = int(new.sum())
-        to_global[new] = np.arange(n_total, n_total + n_new)
-        all_v.append(v[new])
-        all_f.append(to_global[f])
-        n_total += n_new
+            to_global[new] = np.arange(n_total, n_total + int(new.sum()))
+            all_v.append(v[new])
+            all_f.append(to_global[f])
+        n_total += len(all_v[-1])
         if b >= npad - 1:
             break
         on = np.flatnonzero(np.abs(v[:, 0] - b) <= 0.5)
         seam = (v[on], to_global[on])
         a = b  # the next slab starts at this slab's last plane
+    if len(all_v) == 1:  # one slab: its arrays as they are, no copies
+        return all_v[0], all_f[0]
     return np.concatenate(all_v), np.concatenate(all_f)
 
 

@@ -40,8 +40,12 @@ def voxel_size(mesh) -> float:
     f = np.asarray(mesh.faces, dtype=np.int64)
     if len(f) == 0 or len(v) == 0:
         return 0.0
-    e = v[f[:, [1, 2, 0]]] - v[f]
-    lengths = np.sqrt(np.einsum("fij,fij->fi", e, e)).ravel()
+    sq = np.zeros(f.shape)
+    for k in range(3):  # axis by axis: a gather of one coordinate per corner, no (f, 3, 3)
+        c = v[:, k].take(f)
+        e = c[:, [1, 2, 0]] - c
+        sq += e * e
+    lengths = np.sqrt(sq).ravel()
     lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
     return float(np.median(lengths)) if len(lengths) else 0.0
 
