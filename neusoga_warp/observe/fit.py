@@ -563,17 +563,28 @@ def fit_rings(
     return out
 
 
-def _densify(rings, pixel: float, step_px: float = 1.0) -> np.ndarray:
-    """(m, 2) samples every ``step_px`` along the edges of the rings (pixel units)."""
-    out = []
-    for r in rings:
-        a = np.asarray(r, dtype=np.float64) / pixel
-        b = np.roll(a, -1, axis=0)
-        n = np.maximum(1, np.ceil(np.hypot(*(b - a).T) / step_px)).astype(int)
-        rep = np.repeat(np.arange(len(a)), n)
-        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
-        out.append(a[rep] + t[:, None] * (b - a)[rep])
-    return np.concatenate(out) if out else np.zeros((0, 2))
+def _densify(rings, pixel: float, step_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 2) samples every ``step_px`` along the edges of the rings (pixel units), ring
+    after ring, and the number of samples of each ring.
+
+    All rings at once (a stack's: one call, not one per ring): each vertex's
+    next one is its ring's following vertex (the first after the last), and
+    each edge is cut into ``n`` equal steps.
+    """
+    size = np.array([len(r) for r in rings], dtype=np.int64)
+    if not size.sum():
+        return np.zeros((0, 2)), np.zeros(len(size), np.int64)
+    a = np.concatenate([np.asarray(r, dtype=np.float64).reshape(-1, 2) for r in rings]) / pixel
+    end = np.cumsum(size)
+    nxt = np.arange(1, len(a) + 1)
+    nxt[end[size > 0] - 1] = (end - size)[size > 0]  # a ring's last vertex closes it
+    d = a[nxt] - a
+    n = np.maximum(1, np.ceil(np.hypot(*d.T) / step_px)).astype(int)
+    edges_to = np.concatenate([[0], np.cumsum(n)])  # samples before each vertex's edge
+    rep = np.repeat(np.arange(len(a)), n)
+    t = (np.arange(edges_to[-1]) - np.repeat(edges_to[:-1], n)) / np.repeat(n, n)
+    per_ring = edges_to[end] - edges_to[end - size]
+    return a[rep] + t[:, None] * d[rep], per_ring
 
 
 def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> float:
@@ -588,7 +599,11 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
 
     ds = []
     for st in stacks:
-        dense = [_densify(s.rings, pixel) for s in st.sheets]
+        # every ring of the stack densified at once, then cut into its slices
+        pts, per_ring = _densify([r for s in st.sheets for r in s.rings], pixel)
+        ring_end = np.concatenate([[0], np.cumsum(per_ring)])
+        cuts = ring_end[np.cumsum([len(s.rings) for s in st.sheets])]
+        dense = np.split(pts, cuts[:-1])
         trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
         for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
             if ta is None or tb is None:
