@@ -92,12 +92,15 @@ def test_thinned_rule_small_and_degenerate(monkeypatch):
     assert not outliers.outlier_mask(p, ratio=0).any()
 
 
-def test_radix_argsort_is_the_stable_sort():
+def test_sort_u32_is_the_stable_sort():
     rng = np.random.default_rng(3)
     for hi in (7, 1 << 16, 1 << 30, (1 << 32) - 1):
         key = rng.integers(0, hi, 50_000, endpoint=True).astype(np.uint32)
-        np.testing.assert_array_equal(outliers.radix_argsort(key), np.argsort(key, kind="stable"))
-    assert len(outliers.radix_argsort(np.zeros(0, np.uint32))) == 0
+        order, ks = outliers.sort_u32(key)
+        np.testing.assert_array_equal(order, np.argsort(key, kind="stable"))
+        np.testing.assert_array_equal(ks, key[order])
+    order, ks = outliers.sort_u32(np.zeros(0, np.uint32))
+    assert len(order) == len(ks) == 0
 
 
 def test_morton_keys_match_the_bitwise_code():

@@ -38,8 +38,8 @@ exact rule's 62.2%); on `tests/test_outliers_scale.py`'s sphere (3 * 10^6
 points, 1,600 strays) on 99.9994%, each catching 97.4% of the strays.
 
 Speed: the points are put in Morton (Z-curve) order of a 1024^3 grid first
-(a 30-bit key from a lookup table, sorted by two stable 16-bit passes, the
-radix sort NumPy runs on 16-bit integers), so that consecutive queries walk
+(a 30-bit key from a lookup table, sorted stably in one SIMD sort of 64-bit
+words, `sort_u32`), so that consecutive queries walk
 the same branches of the k-d tree and the neighbours' ``d_k`` sit close in
 memory: on 10^6 points the one k-d tree query pass (every core) takes 1.4 s
 CPU instead of 5.3 s.  The queries run in blocks of `QUERY_BLOCK` points
@@ -52,8 +52,6 @@ returns is arbitrary in either.
 """
 
 from __future__ import annotations
-
-import sys
 
 import numpy as np
 
@@ -79,14 +77,11 @@ def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarr
     n = len(p)
     if ratio <= 0 or n <= k + 1:
         return np.zeros(n, bool)
-    key = morton_keys(p, MORTON_BITS)
-    order = radix_argsort(key)
+    order, ks = sort_u32(morton_keys(p, MORTON_BITS))
     drop = np.empty(n, bool)
     if n <= EXACT_MAX_POINTS:
         drop[order] = _rule_in_order(p[order], k, ratio)
         return drop
-    ks = key[order]
-    del key
     for bits in range(MORTON_BITS, THIN_MIN_BITS - 1, -1):
         kk = ks >> np.uint32(3 * (MORTON_BITS - bits)) if bits < MORTON_BITS else ks
         first = np.flatnonzero(kk[1:] != kk[:-1]) + 1
@@ -170,23 +165,27 @@ def morton_keys(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
     return key
 
 
-def radix_argsort(key: np.ndarray) -> np.ndarray:
-    """``np.argsort(key, kind="stable")`` of a uint32 key by two stable passes over
-    its 16-bit halves (NumPy's radix sort; ~2.5x faster than its sort of 32-bit ints)."""
+def sort_u32(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(``np.argsort(key, kind="stable")``, ``key`` in that order) of a uint32 key.
+
+    One sort of the 64-bit words ``key << 32 | index``: they are distinct, so
+    any sort puts them in the order of (key, index), which is the stable
+    order, and NumPy sorts 64-bit integers with SIMD (x86-simd-sort): at 10^7
+    keys half the time of two stable 16-bit radix passes and their random
+    gathers (issue 15), and the sorted keys come with it.
+    """
     key = np.ascontiguousarray(key, np.uint32)
-    if sys.byteorder == "little":
-        halves = key.view(np.uint16).reshape(-1, 2)  # [low, high] of each key, no copies
-        lo16, hi16 = halves[:, 0], halves[:, 1]
-    else:
-        lo16 = (key & np.uint32(0xFFFF)).astype(np.uint16)
-        hi16 = (key >> np.uint32(16)).astype(np.uint16)
-    order = np.argsort(lo16, kind="stable")
-    if len(key) and int(key.max()) >> 16:
-        order = order[np.argsort(hi16[order], kind="stable")]
-    return order
+    if len(key) >= 1 << 32:  # the index does not fit the low word
+        order = np.argsort(key, kind="stable")
+        return order, key[order]
+    packed = key.astype(np.uint64) << np.uint64(32)
+    packed |= np.arange(len(key), dtype=np.uint64)
+    packed.sort()
+    order = (packed & np.uint64(0xFFFFFFFF)).astype(np.intp)
+    return order, (packed >> np.uint64(32)).astype(np.uint32)
 
 
 def morton_order(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
     """A permutation putting the points in Z-curve order of a ``2^bits``-cell cube grid
     over their bounding box (stable: ties keep the input order)."""
-    return radix_argsort(morton_keys(np.asarray(p, dtype=np.float64), bits))
+    return sort_u32(morton_keys(np.asarray(p, dtype=np.float64), bits))[0]

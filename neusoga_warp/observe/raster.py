@@ -102,13 +102,13 @@ RADIX_MIN = 1 << 16
 
 
 def stable_argsort(w: np.ndarray) -> np.ndarray:
-    """``np.argsort(w, kind="stable")`` of finite floats, the same permutation, ~2x faster
+    """``np.argsort(w, kind="stable")`` of finite floats, the same permutation, ~4x faster
     at 10^7 values (issue 15: three of these were a third of the rasterization).
 
     The values are mapped to a 32-bit fixed-point key ``(w - min) * c``, which
     never decreases where ``w`` increases (each step of the arithmetic is
-    monotone), sorted by two stable 16-bit passes (NumPy's radix sort,
-    `neusoga_warp.observe.outliers.radix_argsort`); then the runs of equal keys
+    monotone), sorted stably (`neusoga_warp.observe.outliers.sort_u32`, one
+    SIMD sort of 64-bit words); then the runs of equal keys
     (values closer than 1/2^32 of the range, ~3 * 10^4 of 10^7 bunny points)
     are put in the order of their values, stably (``np.lexsort``).  The
     result orders by (value, index), which is what a stable sort is.
@@ -118,7 +118,7 @@ def stable_argsort(w: np.ndarray) -> np.ndarray:
 
 def _stable_argsort_values(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(`stable_argsort` of ``w``, ``w`` in that order)."""
-    from .outliers import radix_argsort
+    from .outliers import sort_u32
 
     w = np.asarray(w)
     n = len(w)
@@ -128,9 +128,8 @@ def _stable_argsort_values(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if n < RADIX_MIN or not (hi > lo and np.isfinite(hi - lo) and np.isfinite(c)):
         order = np.argsort(w, kind="stable")
         return order, w[order]
-    order = radix_argsort(((w - lo) * c).astype(np.uint32))
+    order, ks = sort_u32(((w - lo) * c).astype(np.uint32))
     ws = w[order]
-    ks = ((ws - lo) * c).astype(np.uint32)  # the keys in order: the same arithmetic
     eq = ks[1:] == ks[:-1]  # eq[i]: sorted i and i + 1 share a key
     del ks
     if eq.any():
@@ -141,7 +140,7 @@ def _stable_argsort_values(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         starts = np.ones(len(at), bool)
         starts[1:] = ~eq[at[1:] - 1]
         run = np.cumsum(starts)
-        o = order[at]  # in index order within a run (the radix passes are stable)
+        o = order[at]  # in index order within a run (the key sort is stable)
         order[at] = o = o[np.lexsort((w[o], run))]  # lexsort is stable: equal values keep it
         ws[at] = w[o]
     return order, ws
