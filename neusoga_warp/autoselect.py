@@ -82,7 +82,7 @@ def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
 def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
     """``trimesh.sample.sample_surface(mesh, count, seed=seed)[0]``, bit for bit, without
     trimesh's cached per-face arrays (cross products of every face computed once, no
-    hashing of the mesh, edge vectors only of the faces drawn): a fifth of its time.
+    hashing of the mesh, edge vectors only of the faces drawn): a quarter of its time.
     Coordinates are kept axis by axis, as rows of ``(3, n)`` arrays: the same products
     and sums as trimesh's ``(n, 3)`` arithmetic, in the same order, on contiguous rows."""
     vt = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64).T)

@@ -84,7 +84,7 @@ def signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
     """Enclosed volume of a closed triangle mesh, positive for outward faces
     (divergence theorem, sum of ``det(a, b, c) / 6``); a tenth of trimesh's
     ``volume`` cost, which integrates every mass property.  Coordinates are
-    gathered axis by axis (rows of ``(3, n)`` arrays): a third of the time of
+    gathered axis by axis (rows of ``(3, n)`` arrays): half the time of
     ``(n, 3)`` rows and ``np.cross``."""
     if len(faces) == 0:
         return 0.0
