@@ -181,8 +181,9 @@ def sort_u32(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     packed = key.astype(np.uint64) << np.uint64(32)
     packed |= np.arange(len(key), dtype=np.uint64)
     packed.sort()
-    order = (packed & np.uint64(0xFFFFFFFF)).astype(np.intp)
-    return order, (packed >> np.uint64(32)).astype(np.uint32)
+    ks = (packed >> np.uint64(32)).astype(np.uint32)
+    packed &= np.uint64(0xFFFFFFFF)  # the indices, in place: no second 64-bit array
+    return packed.view(np.int64), ks
 
 
 def morton_order(p: np.ndarray, bits: int = MORTON_BITS) -> np.ndarray:
