@@ -593,41 +593,25 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     For each pair of neighbouring non-empty slices: the mean of the
     nearest-neighbour distances between their densified rings, both ways;
     the ``percentile`` of those over all pairs.  0 when no stack has two
-    neighbouring non-empty slices.  The stacks are measured side by side in
-    two threads (the k-d tree searches release the GIL) unless the
-    observation runs on one core (``NEUSOGA_WORKERS=1``); the same pairs either way.
+    neighbouring non-empty slices.
     """
-    from .cloud import default_workers
-
-    if default_workers() < 2 or len(stacks) < 2:
-        per_stack = [_stack_displacements(st, pixel) for st in stacks]
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(2) as ex:
-            per_stack = list(ex.map(lambda st: _stack_displacements(st, pixel), stacks))
-    ds = [d for part in per_stack for d in part]
-    return float(np.percentile(ds, percentile)) if ds else 0.0
-
-
-def _stack_displacements(st, pixel: float) -> list[float]:
-    """`contour_displacement_px`'s mean distance of each pair of neighbouring slices of a stack."""
     from scipy.spatial import cKDTree
 
-    # every ring of the stack densified at once, then cut into its slices
-    pts, per_ring = _densify([r for s in st.sheets for r in s.rings], pixel)
-    ring_end = np.concatenate([[0], np.cumsum(per_ring)])
-    cuts = ring_end[np.cumsum([len(s.rings) for s in st.sheets])]
-    dense = np.split(pts, cuts[:-1])
-    trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
     ds = []
-    for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
-        if ta is None or tb is None:
-            continue
-        dab, _ = tb.query(a)
-        dba, _ = ta.query(b)
-        ds.append(0.5 * (dab.mean() + dba.mean()))
-    return ds
+    for st in stacks:
+        # every ring of the stack densified at once, then cut into its slices
+        pts, per_ring = _densify([r for s in st.sheets for r in s.rings], pixel)
+        ring_end = np.concatenate([[0], np.cumsum(per_ring)])
+        cuts = ring_end[np.cumsum([len(s.rings) for s in st.sheets])]
+        dense = np.split(pts, cuts[:-1])
+        trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
+        for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
+            if ta is None or tb is None:
+                continue
+            dab, _ = tb.query(a)
+            dba, _ = ta.query(b)
+            ds.append(0.5 * (dab.mean() + dba.mean()))
+    return float(np.percentile(ds, percentile)) if ds else 0.0
 
 
 def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
