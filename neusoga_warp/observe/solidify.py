@@ -248,28 +248,102 @@ def _spacing_offsets(k: int) -> list[tuple[int, list[tuple[int, int]]]]:
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass.
-
-    When the image's border ring is all background (every padded image here)
-    the outside is the one background component that contains it: the
-    result is ``labels != labels[0, 0]``, and the mask itself when the
-    background is a single component (nothing to fill).
-    """
-    lab, n = ndimage.label(~mask, structure=CROSS)
-    if n <= 1 and (n == 0 or _ring_is_background(mask)):
+    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass
+    of the background on the occupied box only (`holes_within`)."""
+    box = _box(mask)
+    if box is None:
         return mask.copy()
-    if _ring_is_background(mask):
-        return lab != lab[0, 0]
+    return _with_holes(mask, box, holes_within(~mask[box]))
+
+
+def holes_within(bg: np.ndarray) -> np.ndarray | None:
+    """The 4-connected components of ``bg`` that touch no edge of it (None: none).
+
+    ``bg`` is the background of a mask inside a box ``B``; these are the
+    holes ``fill_holes`` fills when every background pixel on ``B``'s edge
+    has its outward neighbour in the image's outside (background connected to
+    the image border): then a component of ``bg`` touching ``B``'s edge is
+    outside, and one that does not cannot leave ``B``, so it is a hole.  That
+    holds for ``B`` the mask's occupied box (a pixel beyond it has a straight
+    path of background to the border), and for a dilation of dots by a disk
+    with ``B`` the dots' box (beyond it, every step outwards moves away from
+    every dot).  The labelling runs on ``B`` only, not on the padded frame.
+    """
+    lab, n = ndimage.label(bg, structure=CROSS)
+    if n == 0:
+        return None
     outside = np.zeros(n + 1, bool)
     for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
         outside[edge] = True
-    outside[0] = False
+    outside[0] = True
+    if outside.all():
+        return None
     return ~outside[lab]
 
 
-def _ring_is_background(mask: np.ndarray) -> bool:
-    """The first and last rows and columns of ``mask`` are all False."""
-    return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+def _with_holes(mask: np.ndarray, box, holes: np.ndarray | None) -> np.ndarray:
+    """A copy of ``mask`` with ``holes`` (pixels of ``mask[box]``) set."""
+    out = mask.copy()
+    if holes is not None:
+        out[box] |= holes
+    return out
+
+
+def euler4(z: np.ndarray) -> int:
+    """Euler number of ``z`` with 4-connected foreground (components minus
+    8-connected holes): pixels - 4-adjacent pairs + 2x2 blocks (exact)."""
+    h = z[:, :-1] & z[:, 1:]
+    v = z[:-1] & z[1:]
+    return (
+        np.count_nonzero(z)
+        - np.count_nonzero(h)
+        - np.count_nonzero(v)
+        + np.count_nonzero(h[:-1] & h[1:])
+    )
+
+
+def dilation_topology(
+    dil: np.ndarray,
+    box: tuple[slice, slice],
+    ring: tuple[slice, slice],
+    before: tuple[int, np.ndarray | None] | None = None,
+) -> tuple[int, np.ndarray | None]:
+    """(4-connected components of ``dil``, `holes_within` its background on ``box``).
+
+    ``dil``: a dilation of dots by a disk; ``box``: the dots' box; ``ring``: a
+    window around ``box`` (in ``dil``'s frame) that holds ``dil`` with a
+    background pixel to spare on every side.  ``before``: this pair for a
+    dilation of the same dots by a smaller disk, if at hand.
+
+    With ``before = (n0, h0)`` no labelling is needed when the topology did
+    not change, which is what most steps of a growing radius do.  ``Y = dil |
+    h0`` is what the smaller closing filled plus the new dilation; each of its
+    components holds one of ``dil``'s, which are at most ``n0`` (components only
+    merge as the disk grows), so ``C8(Y) <= n0``.  The background of ``dil``
+    is ``h0``'s part (holes still) and ``Y``'s background, whose bounded parts
+    are the new holes: ``H4(Y)``.  Euler's relation on the window gives
+    ``euler4(~Y) = 1 + H4(Y) - C8(Y) >= 1 - n0``, with equality exactly when
+    ``H4(Y) = 0`` and ``C8(Y) = n0``, and then ``dil`` has ``n0`` components
+    too (``n0 >= C4(dil) >= C4(Y) >= C8(Y)``) and its holes are ``h0 & ~dil``.
+    Otherwise the components are labelled (not when ``n0 = 1``: one component
+    stays one), ``n`` of them, and the same holds with ``n`` for ``n0``: the
+    background is labelled only when ``euler4(~Y) != 1 - n`` (a loop closed).
+    """
+    if before is None:
+        return ndimage.label(dil[ring], structure=CROSS)[1], holes_within(~dil[box])
+    n0, h0 = before
+    y = dil[ring].copy()
+    if h0 is not None:
+        y[
+            tuple(
+                slice(b.start - w.start, b.stop - w.start) for b, w in zip(box, ring, strict=True)
+            )
+        ] |= h0
+    e = euler4(~y)
+    n = n0 if e == 1 - n0 or n0 == 1 else ndimage.label(dil[ring], structure=CROSS)[1]
+    if e == 1 - n:
+        return n, None if h0 is None else h0 & ~dil[box]
+    return n, holes_within(~dil[box])
 
 
 def _perimeter(mask: np.ndarray) -> int:
@@ -306,11 +380,19 @@ class _Radii:
     radius do not depend on it.  Radii up to ``SMALL_DISK_PX`` dilate with
     the disk itself (`_morph`: a few radii cost less than one transform); a
     larger one makes the distance transform of the frame once.
+
+    The components and holes of each dilation come from `dilation_topology`,
+    told those of the largest smaller radius: a step that changes neither
+    needs no labelling, and the labellings run on the occupied box (holes)
+    and the box widened by ``r + 1`` (components), not on the frame.
     """
 
     def __init__(self, sub: np.ndarray, pad: int, full_pad: int):
         self.sub, self.full_pad = sub, full_pad
         self._stats: dict[int, tuple[int, int, int]] = {}
+        # (components, holes) of each dilation, the holes as pixels of the occupied
+        # box: the same in every frame
+        self._topo: dict[int, tuple[int, np.ndarray | None]] = {}
         self._frame(pad)
 
     def _frame(self, pad: int) -> None:
@@ -323,6 +405,11 @@ class _Radii:
         if r + 1 > self.pad:
             self._frame(max(self.full_pad, r + 1))
 
+    def box(self, r: int = 0) -> tuple[slice, slice]:
+        """The occupied box widened by ``r`` pixels, in the current frame."""
+        h, w = self.sub.shape
+        return slice(self.pad - r, self.pad + h + r), slice(self.pad - r, self.pad + w + r)
+
     def dil(self, r: int) -> np.ndarray:
         self._reach(r)
         if r not in self._dil:
@@ -331,18 +418,29 @@ class _Radii:
             self._dil[r] = dilate_disk(self.big, r, self.dist_out)
         return self._dil[r]
 
+    def topology(self, r: int) -> tuple[int, np.ndarray | None]:
+        """(components of dil(r), what ``fill_holes`` adds to it on the occupied box)."""
+        if r not in self._topo:
+            dil = self.dil(r)
+            below = [q for q in self._topo if q < r]
+            before = self._topo[max(below)] if below else None
+            self._topo[r] = dilation_topology(dil, self.box(), self.box(r + 1), before)
+        return self._topo[r]
+
     def filled(self, r: int) -> np.ndarray:
+        """``fill_holes(dil(r))``."""
         self._reach(r)
         if r not in self._filled:
-            self._filled[r] = fill_holes(self.dil(r))
+            self._filled[r] = _with_holes(self.dil(r), self.box(), self.topology(r)[1])
         return self._filled[r]
 
     def stats(self, r: int) -> tuple[int, int, int]:
         """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
         if r not in self._stats:
-            dil = self.dil(r)
-            _, ncomp = ndimage.label(dil, structure=CROSS)
-            self._stats[r] = (int(ncomp), np.count_nonzero(dil), np.count_nonzero(self.filled(r)))
+            ncomp, holes = self.topology(r)
+            area = np.count_nonzero(self.dil(r))
+            gain = 0 if holes is None else np.count_nonzero(holes)
+            self._stats[r] = (int(ncomp), area, area + gain)
         return self._stats[r]
 
     def solid(self, r: int) -> np.ndarray:
@@ -466,12 +564,18 @@ def solidify(
                     break
     solid = radii.solid(best)
     big, pad = radii.big, radii.pad
+    comps = None
     if rescue and best < open_radius_cap:
-        solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
+        comps = component_areas(solid)  # for the rescue, and the chords if it changes nothing
+        rescued = rescue_open_parts(
+            solid, big, best, open_radius_cap, thin_factor, open_fill, components=comps
+        )
+        if rescued is not solid:
+            solid, comps = rescued, None
     # rounded in the frame of the crop padded by (open_radius_cap or cap) + 1
     old_pad = (open_radius_cap if rescue else cap) + 1
     origin = (box[0].start + old_pad - pad, box[1].start + old_pad - pad)
-    solid = bridge_chords(solid, big, best, chord_factor, origin=origin)
+    solid = bridge_chords(solid, big, best, chord_factor, origin=origin, components=comps)
     # the closing, the rescue and the chords stay inside the occupied box
     h, w = radii.sub.shape
     solid = _embed(solid[pad : pad + h, pad : pad + w], box, mask.shape, sheet_px)
@@ -564,6 +668,7 @@ def rescue_open_parts(
     open_radius_cap: int,
     thin_factor: float = 3.0,
     open_fill: float = 0.25,
+    components: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Close the open rings of an image whose other parts already filled.
 
@@ -582,14 +687,15 @@ def rescue_open_parts(
     scan has a hole, left surfaces inside the solid.  ``solid`` and ``mask``
     share one frame (any padding); the growing closings run on the thin
     parts' dots cropped to their box and padded by ``open_radius_cap + 1``.
+    ``components``: `component_areas` of ``solid``, if at hand.
     """
-    lab, n = ndimage.label(solid, structure=SQUARE)
+    lab, area = component_areas(solid) if components is None else components
+    n = len(area) - 1
     if n == 0:
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
     # component alone: a 4-neighbour in the solid is in the same 8-component)
     edge = solid & ~_morph(solid, [1, 0], erode=True)
-    area = np.bincount(lab.ravel(), minlength=n + 1)
     perim = np.bincount(lab[edge], minlength=n + 1)
     thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
     thin[0] = False
@@ -600,22 +706,26 @@ def rescue_open_parts(
     if box is None:
         return solid
     # on the dots' occupied box padded by the largest radius + 1 (what closes
-    # stays inside the box; see `_Radii`), each radius on the window that pads
-    # the box by rr + 1 only
+    # stays inside the box; see `_Radii`); each radius on the window that pads
+    # the box by rr + 1 only, its holes from `dilation_topology`
     p = open_radius_cap + 1
     dist = sq_edt(~np.pad(dots[box], p))
     H, W = dist.shape
+    h, w = H - 2 * p, W - 2 * p
+    topo = None
     for rr in range(r + 1, open_radius_cap + 1):
         o, q = open_radius_cap - rr, rr + 1
         dil = dist[o : H - o, o : W - o] <= rr * rr
-        lab_bg, n_bg = ndimage.label(~dil, structure=CROSS)
-        if n_bg <= 1:  # no hole: filling adds nothing
+        inner = (slice(q, q + h), slice(q, q + w))
+        topo = dilation_topology(dil, inner, (slice(0, h + 2 * q), slice(0, w + 2 * q)), topo)
+        holes = topo[1]
+        if holes is None:  # filling adds nothing
             continue
-        filled = lab_bg != lab_bg[0, 0]
-        filled_area = np.count_nonzero(filled)
-        if filled_area - np.count_nonzero(dil) >= open_fill * filled_area:
+        gain = np.count_nonzero(holes)
+        if gain >= open_fill * (np.count_nonzero(dil) + gain):
+            dil[inner] |= holes  # filled
             out = solid.copy()
-            out[box] |= erode_disk(filled, rr)[q:-q, q:-q]
+            out[box] |= erode_disk(dil, rr)[inner]
             return out
     return solid
 
@@ -662,6 +772,7 @@ def bridge_chords(
     factor: float = 2.0,
     min_sag: float = 1.0,
     origin: tuple[int, int] = (0, 0),
+    components: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Fill the scallops a radius-``r`` closing leaves between boundary dots.
 
@@ -693,7 +804,8 @@ def bridge_chords(
     pixels are rounded (``np.rint`` rounds halves to even, so the rounding
     of a frame depends on the parity of its offset; `solidify` passes the
     offset of the frame it used before working on the occupied box, keeping
-    its results bit for bit).
+    its results bit for bit).  ``components``: `component_areas` of ``solid``,
+    if at hand.
     """
     from scipy.spatial import cKDTree
 
@@ -731,7 +843,7 @@ def bridge_chords(
     scallop = side & (sag >= min_sag)
     rest = ~scallop
     if rest.any():  # a chord across a gap: drawn when one end is a speck
-        lab, area = component_areas(solid)
+        lab, area = component_areas(solid) if components is None else components
         ia, ib = dots[pairs[rest, 0]] - o, dots[pairs[rest, 1]] - o
         speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
         rest[rest] = speck < np.pi * r * r
