@@ -85,7 +85,8 @@ def test_holes_within_the_dots_box():
             beyond = np.ones_like(big)
             beyond[box] = False
             assert not want[beyond].any()
-            got = sol.holes_within(~dil[box])
+            got, count = sol.holes_within(~dil[box])
+            assert count == ndimage.label(want, structure=CROSS)[1]
             got = np.zeros_like(big[box]) if got is None else got
             np.testing.assert_array_equal(got, want[box])
 
@@ -97,7 +98,7 @@ def test_dilation_topology_is_labelling(seed):
     ``binary_fill_holes``."""
     rng = np.random.default_rng(seed)
     R = 14
-    steps = {"labelled": 0, "derived": 0}
+    steps = dict.fromkeys(["labelled", "derived", "diagonal", "straight"], 0)
     for m in dot_images(10 + seed, 40):
         if not m.any():
             continue
@@ -123,4 +124,5 @@ def test_dilation_topology_is_labelling(seed):
                 if before[1] is not None:
                     y[box] |= before[1]
                 steps["derived" if sol.euler4(~y[ring]) == 1 - n else "labelled"] += 1
-    assert steps["derived"] > 0 and steps["labelled"] > 0  # both paths ran
+            steps["diagonal" if sol._diagonal(dil[ring]) else "straight"] += 1
+    assert all(steps.values())  # every path ran

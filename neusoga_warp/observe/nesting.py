@@ -79,10 +79,10 @@ def nested_holes(
     r = max(int(radius), 1)
     near = dilate_disk(None if dist2 is not None else np.asarray(dots, bool), r, dist2)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
-    free, nb = ndimage.label(solid & ~near, structure=_CROSS)
     out = np.zeros(solid.shape, dtype=bool)
     if nf < 2:  # depth 2 needs a band inside a region inside the solid
         return (out, False) if with_grow else out
+    free, nb = ndimage.label(solid & ~near, structure=_CROSS)
     outside = (~solid).astype(np.int64)  # one node: label 1
     bo = np.unique(_touching(band, outside)[:, 0])
 

@@ -253,11 +253,12 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
     box = _box(mask)
     if box is None:
         return mask.copy()
-    return _with_holes(mask, box, holes_within(~mask[box]))
+    return _with_holes(mask, box, holes_within(~mask[box])[0])
 
 
-def holes_within(bg: np.ndarray) -> np.ndarray | None:
-    """The 4-connected components of ``bg`` that touch no edge of it (None: none).
+def holes_within(bg: np.ndarray) -> tuple[np.ndarray | None, int]:
+    """The 4-connected components of ``bg`` that touch no edge of it (None: none),
+    and how many they are.
 
     ``bg`` is the background of a mask inside a box ``B``; these are the
     holes ``fill_holes`` fills when every background pixel on ``B``'s edge
@@ -271,14 +272,13 @@ def holes_within(bg: np.ndarray) -> np.ndarray | None:
     """
     lab, n = ndimage.label(bg, structure=CROSS)
     if n == 0:
-        return None
+        return None, 0
     outside = np.zeros(n + 1, bool)
     for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
         outside[edge] = True
     outside[0] = True
-    if outside.all():
-        return None
-    return ~outside[lab]
+    count = n + 1 - np.count_nonzero(outside)
+    return (~outside[lab] if count else None), count
 
 
 def _with_holes(mask: np.ndarray, box, holes: np.ndarray | None) -> np.ndarray:
@@ -325,25 +325,39 @@ def dilation_topology(
     ``euler4(~Y) = 1 + H4(Y) - C8(Y) >= 1 - n0``, with equality exactly when
     ``H4(Y) = 0`` and ``C8(Y) = n0``, and then ``dil`` has ``n0`` components
     too (``n0 >= C4(dil) >= C4(Y) >= C8(Y)``) and its holes are ``h0 & ~dil``.
-    Otherwise the components are labelled (not when ``n0 = 1``: one component
-    stays one), ``n`` of them, and the same holds with ``n`` for ``n0``: the
-    background is labelled only when ``euler4(~Y) != 1 - n`` (a loop closed).
+
+    Otherwise (or without ``before``) the background is labelled on ``box``
+    (the holes, ``H4`` of them); the components follow without labelling
+    when ``n0 = 1`` (one component stays one) or when no 2x2 window of
+    ``dil`` holds just a diagonal pair (`_diagonal`): then 4- and
+    8-components coincide, of the dilation and of its background alike, and
+    ``euler4(~dil) = 1 + H4 - C4``.
     """
-    if before is None:
-        return ndimage.label(dil[ring], structure=CROSS)[1], holes_within(~dil[box])
-    n0, h0 = before
-    y = dil[ring].copy()
-    if h0 is not None:
-        y[
-            tuple(
+    win = dil[ring]
+    if before is not None:
+        n0, h0 = before
+        y = win.copy()
+        if h0 is not None:
+            at = tuple(
                 slice(b.start - w.start, b.stop - w.start) for b, w in zip(box, ring, strict=True)
             )
-        ] |= h0
-    e = euler4(~y)
-    n = n0 if e == 1 - n0 or n0 == 1 else ndimage.label(dil[ring], structure=CROSS)[1]
-    if e == 1 - n:
-        return n, None if h0 is None else h0 & ~dil[box]
-    return n, holes_within(~dil[box])
+            y[at] |= h0
+        if euler4(~y) == 1 - n0:
+            return n0, None if h0 is None else h0 & ~dil[box]
+        if n0 == 1:
+            return 1, holes_within(~dil[box])[0]
+    holes, nh = holes_within(~dil[box])
+    if not _diagonal(win):
+        return 1 + nh - euler4(~win), holes
+    return ndimage.label(win, structure=CROSS)[1], holes
+
+
+def _diagonal(x: np.ndarray) -> bool:
+    """Some 2x2 window of ``x`` holds exactly one diagonal pair of True pixels (where
+    4- and 8-connectivity differ, of ``x`` and of ``~x``)."""
+    a, d = x[:-1, :-1], x[1:, 1:]
+    b, c = x[:-1, 1:], x[1:, :-1]
+    return bool(((a == d) & (b == c) & (a != b)).any())
 
 
 def _perimeter(mask: np.ndarray) -> int:
@@ -744,7 +758,9 @@ def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> n
     for every dot ``c`` (both sides are integers; the tree's distances are the
     correctly rounded square roots of a quarter of them, and two distinct
     integers below 2^40 differ by far more than 1e-9 there).  Short chords
-    read the dots in a window around the midpoint; longer ones query a tree.
+    read the pixels strictly inside their circle (`_circle_offsets`: for the
+    parity of ``a + b``, a prefix of one list of offsets from the midpoint's
+    pixel); longer ones query a tree.
     """
     s2 = a + b  # twice the midpoint
     y = ((b - a) ** 2).sum(axis=1)
@@ -753,16 +769,43 @@ def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> n
 
         dist, _ = cKDTree(np.argwhere(mask)).query(0.5 * s2, k=1)
         return dist >= 0.5 * np.sqrt(y) - 1e-9
-    h = math.ceil(length / 2) + 1
-    d = np.arange(-h, h + 1)
-    di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
-    ci = (s2[:, 0] // 2)[:, None] + di[None, :]
-    cj = (s2[:, 1] // 2)[:, None] + dj[None, :]
-    inside = (2 * ci - s2[:, :1]) ** 2 + (2 * cj - s2[:, 1:]) ** 2 < y[:, None]
-    inside &= (ci >= 0) & (ci < mask.shape[0]) & (cj >= 0) & (cj < mask.shape[1])
-    hit = np.zeros(inside.shape, bool)
-    hit[inside] = mask[ci[inside], cj[inside]]
-    return ~hit.any(axis=1)
+    h = GABRIEL_WINDOW_PX + 1
+    key, di, dj = _circle_offsets(h)
+    parity = (s2[:, 0] % 2) * 2 + s2[:, 1] % 2
+    count = np.array([np.searchsorted(key[p], y, side="left") for p in range(4)])
+    count = count[parity, np.arange(len(y))]
+    c = s2 // 2
+    if c.min() < h or (c + h >= mask.shape).any():  # a window beyond the image: pad it
+        mask, c = np.pad(mask, h), c + h
+    width = mask.shape[1]
+    pair = np.repeat(np.arange(len(y)), count)
+    j = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    p = parity[pair]
+    at = (c[pair, 0] + di[p, j]) * width + (c[pair, 1] + dj[p, j])
+    hit = np.zeros(len(y), bool)
+    hit[pair[np.asarray(mask).ravel()[at]]] = True
+    return ~hit
+
+
+_CIRCLES: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _circle_offsets(h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(key, di, dj), each (4, (2 h + 1)^2): the offsets of the window of
+    half-size ``h`` sorted, for each parity ``p = 2 (s_0 mod 2) + s_1 mod 2`` of
+    twice a midpoint ``s``, by ``key = (2 di - s_0 mod 2)^2 + (2 dj - s_1 mod 2)^2``
+    = ``|2 x - s|^2`` for the pixel ``x = s // 2 + (di, dj)``.  The pixels strictly
+    inside the circle of squared diameter ``y`` are those with ``key < y``."""
+    if h not in _CIRCLES:
+        d = np.arange(-h, h + 1)
+        di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
+        rows = []
+        for p in range(4):
+            key = (2 * di - p // 2) ** 2 + (2 * dj - p % 2) ** 2
+            order = np.argsort(key, kind="stable")
+            rows.append((key[order], di[order], dj[order]))
+        _CIRCLES[h] = tuple(np.stack(x) for x in zip(*rows, strict=True))
+    return _CIRCLES[h]
 
 
 def bridge_chords(
