@@ -126,3 +126,17 @@ def test_dilation_topology_is_labelling(seed):
                 steps["derived" if sol.euler4(~y[ring]) == 1 - n else "labelled"] += 1
             steps["diagonal" if sol._diagonal(dil[ring]) else "straight"] += 1
     assert all(steps.values())  # every path ran
+
+
+def test_drop_small_is_the_labelled_filter():
+    """`drop_small` (no labelling when every pixel has enough neighbours) removes what
+    the 8-connected component areas say, for every threshold."""
+    for k, m in enumerate(random_masks(6, 300)):
+        if k % 2:
+            m = ndimage.binary_closing(m, iterations=2)  # solid parts, no specks
+        lab, n = ndimage.label(m, structure=SQUARE)
+        sizes = np.bincount(lab.ravel(), minlength=n + 1)
+        for min_area in (1, 2, 3, 5, 9, 12):
+            keep = sizes >= min_area
+            keep[0] = False
+            np.testing.assert_array_equal(sol.drop_small(m, min_area), keep[lab])

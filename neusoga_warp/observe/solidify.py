@@ -483,13 +483,32 @@ def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
-    """Remove 8-connected components smaller than ``min_area`` pixels."""
+    """Remove 8-connected components smaller than ``min_area`` pixels.
+
+    Every pixel of such a component has at most ``min_area - 1`` pixels of the
+    mask in its 3x3 window (itself included): when no pixel has that few,
+    there is none, and nothing is labelled.
+    """
     if min_area <= 1 or not mask.any():
+        return mask
+    if min_area <= 9 and not (mask & (_box_sum3(mask) <= min_area - 1)).any():
         return mask
     lab, sizes = component_areas(mask)
     keep = sizes >= min_area
     keep[0] = False
     return keep[lab]
+
+
+def _box_sum3(mask: np.ndarray) -> np.ndarray:
+    """Per pixel, the pixels of ``mask`` in its 3x3 window (uint8, outside the image: 0)."""
+    u = np.asarray(mask, bool).astype(np.uint8)
+    row = u.copy()
+    row[:, 1:] += u[:, :-1]
+    row[:, :-1] += u[:, 1:]
+    out = row.copy()
+    out[1:] += row[:-1]
+    out[:-1] += row[1:]
+    return out
 
 
 def solidify(
