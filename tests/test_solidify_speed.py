@@ -140,3 +140,19 @@ def test_drop_small_is_the_labelled_filter():
             keep = sizes >= min_area
             keep[0] = False
             np.testing.assert_array_equal(sol.drop_small(m, min_area), keep[lab])
+
+
+def test_closed_components_are_component_areas():
+    """On closings (no holes, background border) `closed_components` is `component_areas`
+    (labels as a partition, the same areas per component)."""
+    n_one = 0
+    for k, m in enumerate(dot_images(7, 120)):
+        r = 1 + k % 6
+        big = np.pad(m, r + 1)
+        solid = sol.erode_disk(sol.fill_holes(sol.dilate_disk(big, r)), r)
+        lab, area = sol.closed_components(solid)
+        want_lab, want_area = sol.component_areas(solid)
+        np.testing.assert_array_equal(area, want_area)
+        np.testing.assert_array_equal(lab, want_lab)  # one component: label 1 on it
+        n_one += len(area) == 2
+    assert 0 < n_one < 120  # both paths ran

@@ -482,6 +482,17 @@ def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lab, areas
 
 
+def closed_components(solid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`component_areas` of a solid without holes whose border ring is background
+    (a closing: ``erode(X, D_r)`` of an ``X`` without holes has none either,
+    since from every pixel it dropped a 4-path within the disk leads to
+    ``X``'s outside).  Then ``euler4(~solid) = 1 - C8(solid)``: one component
+    is the solid itself, and only more are labelled."""
+    if euler4(~solid) == 0:
+        return solid.astype(np.int32), np.array([0, np.count_nonzero(solid)], np.int64)
+    return component_areas(solid)
+
+
 def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
     """Remove 8-connected components smaller than ``min_area`` pixels.
 
@@ -599,7 +610,8 @@ def solidify(
     big, pad = radii.big, radii.pad
     comps = None
     if rescue and best < open_radius_cap:
-        comps = component_areas(solid)  # for the rescue, and the chords if it changes nothing
+        # for the rescue, and the chords if it changes nothing
+        comps = closed_components(solid)
         rescued = rescue_open_parts(
             solid, big, best, open_radius_cap, thin_factor, open_fill, components=comps
         )
