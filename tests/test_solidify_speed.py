@@ -156,3 +156,19 @@ def test_closed_components_are_component_areas():
         np.testing.assert_array_equal(lab, want_lab)  # one component: label 1 on it
         n_one += len(area) == 2
     assert 0 < n_one < 120  # both paths ran
+
+
+def test_labels_on_the_rim_are_those_touching_the_outside():
+    """The nesting's bands and regions beside the outside (`_labels_on` the `_rim`) are
+    the ones `_touching` pairs with it, also where the solid meets the image border."""
+    from neusoga_warp.observe import nesting
+
+    rng = np.random.default_rng(8)
+    for m in random_masks(9, 300):
+        near = rng.random(m.shape) < 0.5
+        for lab in (
+            ndimage.label(m & near, structure=SQUARE)[0],
+            ndimage.label(m & ~near, structure=CROSS)[0],
+        ):
+            want = nesting._touching(lab, (~m).astype(np.int64))[:, 0]
+            np.testing.assert_array_equal(nesting._labels_on(lab, nesting._rim(m)), np.unique(want))

@@ -49,6 +49,19 @@ def _touching(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([key // nb, key % nb], axis=1)
 
 
+def _rim(solid: np.ndarray) -> np.ndarray:
+    """The pixels of ``solid`` with a 4-neighbour (in the image) outside it."""
+    from .solidify import _morph
+
+    return solid & ~_morph(solid, [1, 0], erode=True, border=True)
+
+
+def _labels_on(lab: np.ndarray, rim: np.ndarray) -> np.ndarray:
+    """The labels > 0 of ``lab`` (inside the solid) on its `_rim`, sorted: those
+    ``_touching(lab, ~solid)`` pairs with the outside, by one gather."""
+    return np.unique(lab[rim & (lab > 0)])
+
+
 def nested_holes(
     dots: np.ndarray,
     solid: np.ndarray,
@@ -83,8 +96,8 @@ def nested_holes(
     if nf < 2:  # depth 2 needs a band inside a region inside the solid
         return (out, False) if with_grow else out
     free, nb = ndimage.label(solid & ~near, structure=_CROSS)
-    outside = (~solid).astype(np.int64)  # one node: label 1
-    bo = np.unique(_touching(band, outside)[:, 0])
+    rim = _rim(solid)
+    bo = _labels_on(band, rim)  # bands touching the outside
 
     def grow() -> bool:
         # a wider radius helps only if a band away from the outside is large
@@ -104,7 +117,7 @@ def nested_holes(
     if nb < 2:
         return (out, grow()) if with_grow else out
     fb = _touching(free, band)
-    fo = _touching(free, outside)[:, 0]
+    fo = _labels_on(free, rim)  # regions touching the outside
     bands_of = [[] for _ in range(nb + 1)]
     regions_of = [[] for _ in range(nf + 1)]
     for g, f in fb:
