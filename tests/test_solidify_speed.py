@@ -172,3 +172,21 @@ def test_labels_on_the_rim_are_those_touching_the_outside():
         ):
             want = nesting._touching(lab, (~m).astype(np.int64))[:, 0]
             np.testing.assert_array_equal(nesting._labels_on(lab, nesting._rim(m)), np.unique(want))
+
+
+@pytest.mark.parametrize("dist", [1.0, 1.5, 2.0, 2.9, 3.0, 2 * 1.7, 4.0, 5.0])
+def test_pairs_within_is_the_tree(dist):
+    """`_pairs_within` (an image of indices up to 4 px, a tree beyond) finds the pairs
+    the k-d tree finds, each as (i, j) with i < j, also at the image border."""
+    from scipy.spatial import cKDTree
+
+    n = 0
+    for m in random_masks(12, 200):
+        ij = np.argwhere(m)
+        if len(ij) < 2:
+            continue
+        got = sol._pairs_within(ij, m.shape, dist)
+        want = cKDTree(ij).query_pairs(dist, output_type="ndarray")
+        assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, want.tolist()))
+        n += len(want)
+    assert n > 1000

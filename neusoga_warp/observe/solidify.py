@@ -839,6 +839,38 @@ def _circle_offsets(h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _CIRCLES[h]
 
 
+#: `_pairs_within` reads an image of indices up to this distance, px (a tree beyond)
+PAIRS_WINDOW_PX = 4
+
+
+def _pairs_within(ij: np.ndarray, shape: tuple[int, int], dist: float) -> np.ndarray:
+    """``cKDTree(ij).query_pairs(dist, output_type="ndarray")`` (as a set of rows) for
+    distinct pixels ``ij`` of an image of ``shape`` in row-major order (as
+    ``np.argwhere`` lists them): the index pairs ``i < j`` at most ``dist`` apart.
+
+    Up to ``PAIRS_WINDOW_PX`` from the offsets ``(di, dj)`` that follow a pixel
+    in that order with ``di^2 + dj^2 <= dist^2`` (the tree's test on squared
+    distances, exact for these integers), read from an image of the pixels'
+    indices: 2-3x faster than the tree on the dense boundaries of small radii.
+    """
+    if dist > PAIRS_WINDOW_PX:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(ij).query_pairs(dist, output_type="ndarray")
+    k = int(dist)
+    d = np.arange(-k, k + 1)
+    di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
+    after = (di > 0) | ((di == 0) & (dj > 0))
+    di, dj = (x[after & (di * di + dj * dj <= dist * dist)] for x in (di, dj))
+    width = shape[1] + 2 * k
+    index = np.full((shape[0] + 2 * k) * width, -1, np.int64)
+    at = (ij[:, 0] + k) * width + (ij[:, 1] + k)
+    index[at] = np.arange(len(ij))
+    other = index[at[:, None] + (di * width + dj)]
+    i, m = np.nonzero(other >= 0)
+    return np.stack([i, other[i, m]], axis=1)
+
+
 def bridge_chords(
     solid: np.ndarray,
     mask: np.ndarray,
@@ -881,17 +913,16 @@ def bridge_chords(
     its results bit for bit).  ``components``: `component_areas` of ``solid``,
     if at hand.
     """
-    from scipy.spatial import cKDTree
-
     if factor <= 0 or r < 1:
         return solid
     # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
     edge = solid & ~_morph(solid, [1, 1], erode=True)  # the 3x3 square
     o = np.asarray(origin, dtype=np.int64)
-    dots = np.argwhere(mask & edge) + o
+    ij = np.argwhere(mask & edge)
+    dots = ij + o
     if len(dots) < 2:
         return solid
-    pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
+    pairs = _pairs_within(ij, solid.shape, factor * r)
     if len(pairs) == 0:
         return solid
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
