@@ -248,28 +248,116 @@ def _spacing_offsets(k: int) -> list[tuple[int, list[tuple[int, int]]]]:
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass.
-
-    When the image's border ring is all background (every padded image here)
-    the outside is the one background component that contains it: the
-    result is ``labels != labels[0, 0]``, and the mask itself when the
-    background is a single component (nothing to fill).
-    """
-    lab, n = ndimage.label(~mask, structure=CROSS)
-    if n <= 1 and (n == 0 or _ring_is_background(mask)):
+    """``ndimage.binary_fill_holes`` (4-connected background), by one labelling pass
+    of the background on the occupied box only (`holes_within`)."""
+    box = _box(mask)
+    if box is None:
         return mask.copy()
-    if _ring_is_background(mask):
-        return lab != lab[0, 0]
+    return _with_holes(mask, box, holes_within(~mask[box])[0])
+
+
+def holes_within(bg: np.ndarray) -> tuple[np.ndarray | None, int]:
+    """The 4-connected components of ``bg`` that touch no edge of it (None: none),
+    and how many they are.
+
+    ``bg`` is the background of a mask inside a box ``B``; these are the
+    holes ``fill_holes`` fills when every background pixel on ``B``'s edge
+    has its outward neighbour in the image's outside (background connected to
+    the image border): then a component of ``bg`` touching ``B``'s edge is
+    outside, and one that does not cannot leave ``B``, so it is a hole.  That
+    holds for ``B`` the mask's occupied box (a pixel beyond it has a straight
+    path of background to the border), and for a dilation of dots by a disk
+    with ``B`` the dots' box (beyond it, every step outwards moves away from
+    every dot).  The labelling runs on ``B`` only, not on the padded frame.
+    """
+    lab, n = ndimage.label(bg, structure=CROSS)
+    if n == 0:
+        return None, 0
     outside = np.zeros(n + 1, bool)
     for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
         outside[edge] = True
-    outside[0] = False
-    return ~outside[lab]
+    outside[0] = True
+    count = n + 1 - np.count_nonzero(outside)
+    return (~outside[lab] if count else None), count
 
 
-def _ring_is_background(mask: np.ndarray) -> bool:
-    """The first and last rows and columns of ``mask`` are all False."""
-    return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+def _with_holes(mask: np.ndarray, box, holes: np.ndarray | None) -> np.ndarray:
+    """A copy of ``mask`` with ``holes`` (pixels of ``mask[box]``) set."""
+    out = mask.copy()
+    if holes is not None:
+        out[box] |= holes
+    return out
+
+
+def euler4(z: np.ndarray) -> int:
+    """Euler number of ``z`` with 4-connected foreground (components minus
+    8-connected holes): pixels - 4-adjacent pairs + 2x2 blocks (exact)."""
+    h = z[:, :-1] & z[:, 1:]
+    v = z[:-1] & z[1:]
+    return (
+        np.count_nonzero(z)
+        - np.count_nonzero(h)
+        - np.count_nonzero(v)
+        + np.count_nonzero(h[:-1] & h[1:])
+    )
+
+
+def dilation_topology(
+    dil: np.ndarray,
+    box: tuple[slice, slice],
+    ring: tuple[slice, slice],
+    before: tuple[int, np.ndarray | None] | None = None,
+) -> tuple[int, np.ndarray | None]:
+    """(4-connected components of ``dil``, `holes_within` its background on ``box``).
+
+    ``dil``: a dilation of dots by a disk; ``box``: the dots' box; ``ring``: a
+    window around ``box`` (in ``dil``'s frame) that holds ``dil`` with a
+    background pixel to spare on every side.  ``before``: this pair for a
+    dilation of the same dots by a smaller disk, if at hand.
+
+    With ``before = (n0, h0)`` no labelling is needed when the topology did
+    not change, which is what most steps of a growing radius do.  ``Y = dil |
+    h0`` is what the smaller closing filled plus the new dilation; each of its
+    components holds one of ``dil``'s, which are at most ``n0`` (components only
+    merge as the disk grows), so ``C8(Y) <= n0``.  The background of ``dil``
+    is ``h0``'s part (holes still) and ``Y``'s background, whose bounded parts
+    are the new holes: ``H4(Y)``.  Euler's relation on the window gives
+    ``euler4(~Y) = 1 + H4(Y) - C8(Y) >= 1 - n0``, with equality exactly when
+    ``H4(Y) = 0`` and ``C8(Y) = n0``, and then ``dil`` has ``n0`` components
+    too (``n0 >= C4(dil) >= C4(Y) >= C8(Y)``) and its holes are ``h0 & ~dil``.
+
+    Otherwise (or without ``before``) the background is labelled on ``box``
+    (the holes, ``H4`` of them); the components follow without labelling
+    when ``n0 = 1`` (one component stays one) or when no 2x2 window of
+    ``dil`` holds just a diagonal pair (`_diagonal`): then 4- and
+    8-components coincide, of the dilation and of its background alike, and
+    ``euler4(~dil) = 1 + H4 - C4``.
+    """
+    win = dil[ring]
+    if before is not None:
+        n0, h0 = before
+        y = win.copy()
+        if h0 is not None:
+            at = tuple(
+                slice(b.start - w.start, b.stop - w.start) for b, w in zip(box, ring, strict=True)
+            )
+            y[at] |= h0
+        if euler4(~y) == 1 - n0:
+            return n0, None if h0 is None else h0 & ~dil[box]
+        if n0 == 1:
+            return 1, holes_within(~dil[box])[0]
+    holes, nh = holes_within(~dil[box])
+    if not _diagonal(win):
+        return 1 + nh - euler4(~win), holes
+    return ndimage.label(win, structure=CROSS)[1], holes
+
+
+def _diagonal(x: np.ndarray) -> bool:
+    """Some 2x2 window of ``x`` holds exactly one diagonal pair of True pixels (where
+    4- and 8-connectivity differ, of ``x`` and of ``~x``)."""
+    a, d = x[:-1, :-1], x[1:, 1:]
+    b, c = x[:-1, 1:], x[1:, :-1]
+    return bool(((a == d) & (b == c) & (a != b)).any())
 
 
 def _perimeter(mask: np.ndarray) -> int:
@@ -306,11 +394,19 @@ class _Radii:
     radius do not depend on it.  Radii up to ``SMALL_DISK_PX`` dilate with
     the disk itself (`_morph`: a few radii cost less than one transform); a
     larger one makes the distance transform of the frame once.
+
+    The components and holes of each dilation come from `dilation_topology`,
+    told those of the largest smaller radius: a step that changes neither
+    needs no labelling, and the labellings run on the occupied box (holes)
+    and the box widened by ``r + 1`` (components), not on the frame.
     """
 
     def __init__(self, sub: np.ndarray, pad: int, full_pad: int):
         self.sub, self.full_pad = sub, full_pad
         self._stats: dict[int, tuple[int, int, int]] = {}
+        # (components, holes) of each dilation, the holes as pixels of the occupied
+        # box: the same in every frame
+        self._topo: dict[int, tuple[int, np.ndarray | None]] = {}
         self._frame(pad)
 
     def _frame(self, pad: int) -> None:
@@ -323,6 +419,11 @@ class _Radii:
         if r + 1 > self.pad:
             self._frame(max(self.full_pad, r + 1))
 
+    def box(self, r: int = 0) -> tuple[slice, slice]:
+        """The occupied box widened by ``r`` pixels, in the current frame."""
+        h, w = self.sub.shape
+        return slice(self.pad - r, self.pad + h + r), slice(self.pad - r, self.pad + w + r)
+
     def dil(self, r: int) -> np.ndarray:
         self._reach(r)
         if r not in self._dil:
@@ -331,18 +432,29 @@ class _Radii:
             self._dil[r] = dilate_disk(self.big, r, self.dist_out)
         return self._dil[r]
 
+    def topology(self, r: int) -> tuple[int, np.ndarray | None]:
+        """(components of dil(r), what ``fill_holes`` adds to it on the occupied box)."""
+        if r not in self._topo:
+            dil = self.dil(r)
+            below = [q for q in self._topo if q < r]
+            before = self._topo[max(below)] if below else None
+            self._topo[r] = dilation_topology(dil, self.box(), self.box(r + 1), before)
+        return self._topo[r]
+
     def filled(self, r: int) -> np.ndarray:
+        """``fill_holes(dil(r))``."""
         self._reach(r)
         if r not in self._filled:
-            self._filled[r] = fill_holes(self.dil(r))
+            self._filled[r] = _with_holes(self.dil(r), self.box(), self.topology(r)[1])
         return self._filled[r]
 
     def stats(self, r: int) -> tuple[int, int, int]:
         """(components of dilate(M, r), area of dilate, area of fill_holes(dilate))."""
         if r not in self._stats:
-            dil = self.dil(r)
-            _, ncomp = ndimage.label(dil, structure=CROSS)
-            self._stats[r] = (int(ncomp), np.count_nonzero(dil), np.count_nonzero(self.filled(r)))
+            ncomp, holes = self.topology(r)
+            area = np.count_nonzero(self.dil(r))
+            gain = 0 if holes is None else np.count_nonzero(holes)
+            self._stats[r] = (int(ncomp), area, area + gain)
         return self._stats[r]
 
     def solid(self, r: int) -> np.ndarray:
@@ -370,14 +482,44 @@ def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lab, areas
 
 
+def closed_components(solid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`component_areas` of a solid without holes whose border ring is background
+    (a closing: ``erode(X, D_r)`` of an ``X`` without holes has none either,
+    since from every pixel it dropped a 4-path within the disk leads to
+    ``X``'s outside).  Then ``euler4(~solid) = 1 - C8(solid)``: one component
+    is the solid itself, and only more are labelled."""
+    if euler4(~solid) == 0:
+        return solid.astype(np.int32), np.array([0, np.count_nonzero(solid)], np.int64)
+    return component_areas(solid)
+
+
 def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
-    """Remove 8-connected components smaller than ``min_area`` pixels."""
+    """Remove 8-connected components smaller than ``min_area`` pixels.
+
+    Every pixel of such a component has at most ``min_area - 1`` pixels of the
+    mask in its 3x3 window (itself included): when no pixel has that few,
+    there is none, and nothing is labelled.
+    """
     if min_area <= 1 or not mask.any():
+        return mask
+    if min_area <= 9 and not (mask & (_box_sum3(mask) <= min_area - 1)).any():
         return mask
     lab, sizes = component_areas(mask)
     keep = sizes >= min_area
     keep[0] = False
     return keep[lab]
+
+
+def _box_sum3(mask: np.ndarray) -> np.ndarray:
+    """Per pixel, the pixels of ``mask`` in its 3x3 window (uint8, outside the image: 0)."""
+    u = np.asarray(mask, bool).astype(np.uint8)
+    row = u.copy()
+    row[:, 1:] += u[:, :-1]
+    row[:, :-1] += u[:, 1:]
+    out = row.copy()
+    out[1:] += row[:-1]
+    out[:-1] += row[1:]
+    return out
 
 
 def solidify(
@@ -466,12 +608,19 @@ def solidify(
                     break
     solid = radii.solid(best)
     big, pad = radii.big, radii.pad
+    comps = None
     if rescue and best < open_radius_cap:
-        solid = rescue_open_parts(solid, big, best, open_radius_cap, thin_factor, open_fill)
+        # for the rescue, and the chords if it changes nothing
+        comps = closed_components(solid)
+        rescued = rescue_open_parts(
+            solid, big, best, open_radius_cap, thin_factor, open_fill, components=comps
+        )
+        if rescued is not solid:
+            solid, comps = rescued, None
     # rounded in the frame of the crop padded by (open_radius_cap or cap) + 1
     old_pad = (open_radius_cap if rescue else cap) + 1
     origin = (box[0].start + old_pad - pad, box[1].start + old_pad - pad)
-    solid = bridge_chords(solid, big, best, chord_factor, origin=origin)
+    solid = bridge_chords(solid, big, best, chord_factor, origin=origin, components=comps)
     # the closing, the rescue and the chords stay inside the occupied box
     h, w = radii.sub.shape
     solid = _embed(solid[pad : pad + h, pad : pad + w], box, mask.shape, sheet_px)
@@ -596,6 +745,7 @@ def rescue_open_parts(
     open_radius_cap: int,
     thin_factor: float = 3.0,
     open_fill: float = 0.25,
+    components: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Close the open rings of an image whose other parts already filled.
 
@@ -614,14 +764,15 @@ def rescue_open_parts(
     scan has a hole, left surfaces inside the solid.  ``solid`` and ``mask``
     share one frame (any padding); the growing closings run on the thin
     parts' dots cropped to their box and padded by ``open_radius_cap + 1``.
+    ``components``: `component_areas` of ``solid``, if at hand.
     """
-    lab, n = ndimage.label(solid, structure=SQUARE)
+    lab, area = component_areas(solid) if components is None else components
+    n = len(area) - 1
     if n == 0:
         return solid
     # per component: area and 4-connected boundary pixels (`_perimeter` of each
     # component alone: a 4-neighbour in the solid is in the same 8-component)
     edge = solid & ~_morph(solid, [1, 0], erode=True)
-    area = np.bincount(lab.ravel(), minlength=n + 1)
     perim = np.bincount(lab[edge], minlength=n + 1)
     thin = 2.0 * area / np.maximum(perim, 1) < thin_factor * (r + 1)
     thin[0] = False
@@ -632,22 +783,26 @@ def rescue_open_parts(
     if box is None:
         return solid
     # on the dots' occupied box padded by the largest radius + 1 (what closes
-    # stays inside the box; see `_Radii`), each radius on the window that pads
-    # the box by rr + 1 only
+    # stays inside the box; see `_Radii`); each radius on the window that pads
+    # the box by rr + 1 only, its holes from `dilation_topology`
     p = open_radius_cap + 1
     dist = sq_edt(~np.pad(dots[box], p))
     H, W = dist.shape
+    h, w = H - 2 * p, W - 2 * p
+    topo = None
     for rr in range(r + 1, open_radius_cap + 1):
         o, q = open_radius_cap - rr, rr + 1
         dil = dist[o : H - o, o : W - o] <= rr * rr
-        lab_bg, n_bg = ndimage.label(~dil, structure=CROSS)
-        if n_bg <= 1:  # no hole: filling adds nothing
+        inner = (slice(q, q + h), slice(q, q + w))
+        topo = dilation_topology(dil, inner, (slice(0, h + 2 * q), slice(0, w + 2 * q)), topo)
+        holes = topo[1]
+        if holes is None:  # filling adds nothing
             continue
-        filled = lab_bg != lab_bg[0, 0]
-        filled_area = np.count_nonzero(filled)
-        if filled_area - np.count_nonzero(dil) >= open_fill * filled_area:
+        gain = np.count_nonzero(holes)
+        if gain >= open_fill * (np.count_nonzero(dil) + gain):
+            dil[inner] |= holes  # filled
             out = solid.copy()
-            out[box] |= erode_disk(filled, rr)[q:-q, q:-q]
+            out[box] |= erode_disk(dil, rr)[inner]
             return out
     return solid
 
@@ -666,7 +821,9 @@ def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> n
     for every dot ``c`` (both sides are integers; the tree's distances are the
     correctly rounded square roots of a quarter of them, and two distinct
     integers below 2^40 differ by far more than 1e-9 there).  Short chords
-    read the dots in a window around the midpoint; longer ones query a tree.
+    read the pixels strictly inside their circle (`_circle_offsets`: for the
+    parity of ``a + b``, a prefix of one list of offsets from the midpoint's
+    pixel); longer ones query a tree.
     """
     s2 = a + b  # twice the midpoint
     y = ((b - a) ** 2).sum(axis=1)
@@ -675,16 +832,75 @@ def _gabriel(mask: np.ndarray, a: np.ndarray, b: np.ndarray, length: float) -> n
 
         dist, _ = cKDTree(np.argwhere(mask)).query(0.5 * s2, k=1)
         return dist >= 0.5 * np.sqrt(y) - 1e-9
-    h = math.ceil(length / 2) + 1
-    d = np.arange(-h, h + 1)
+    h = GABRIEL_WINDOW_PX + 1
+    key, di, dj = _circle_offsets(h)
+    parity = (s2[:, 0] % 2) * 2 + s2[:, 1] % 2
+    count = np.array([np.searchsorted(key[p], y, side="left") for p in range(4)])
+    count = count[parity, np.arange(len(y))]
+    c = s2 // 2
+    if c.min() < h or (c + h >= mask.shape).any():  # a window beyond the image: pad it
+        mask, c = np.pad(mask, h), c + h
+    width = mask.shape[1]
+    pair = np.repeat(np.arange(len(y)), count)
+    j = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    p = parity[pair]
+    at = (c[pair, 0] + di[p, j]) * width + (c[pair, 1] + dj[p, j])
+    hit = np.zeros(len(y), bool)
+    hit[pair[np.asarray(mask).ravel()[at]]] = True
+    return ~hit
+
+
+_CIRCLES: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _circle_offsets(h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(key, di, dj), each (4, (2 h + 1)^2): the offsets of the window of
+    half-size ``h`` sorted, for each parity ``p = 2 (s_0 mod 2) + s_1 mod 2`` of
+    twice a midpoint ``s``, by ``key = (2 di - s_0 mod 2)^2 + (2 dj - s_1 mod 2)^2``
+    = ``|2 x - s|^2`` for the pixel ``x = s // 2 + (di, dj)``.  The pixels strictly
+    inside the circle of squared diameter ``y`` are those with ``key < y``."""
+    if h not in _CIRCLES:
+        d = np.arange(-h, h + 1)
+        di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
+        rows = []
+        for p in range(4):
+            key = (2 * di - p // 2) ** 2 + (2 * dj - p % 2) ** 2
+            order = np.argsort(key, kind="stable")
+            rows.append((key[order], di[order], dj[order]))
+        _CIRCLES[h] = tuple(np.stack(x) for x in zip(*rows, strict=True))
+    return _CIRCLES[h]
+
+
+#: `_pairs_within` reads an image of indices up to this distance, px (a tree beyond)
+PAIRS_WINDOW_PX = 4
+
+
+def _pairs_within(ij: np.ndarray, shape: tuple[int, int], dist: float) -> np.ndarray:
+    """``cKDTree(ij).query_pairs(dist, output_type="ndarray")`` (as a set of rows) for
+    distinct pixels ``ij`` of an image of ``shape`` in row-major order (as
+    ``np.argwhere`` lists them): the index pairs ``i < j`` at most ``dist`` apart.
+
+    Up to ``PAIRS_WINDOW_PX`` from the offsets ``(di, dj)`` that follow a pixel
+    in that order with ``di^2 + dj^2 <= dist^2`` (the tree's test on squared
+    distances, exact for these integers), read from an image of the pixels'
+    indices: 2-3x faster than the tree on the dense boundaries of small radii.
+    """
+    if dist > PAIRS_WINDOW_PX:
+        from scipy.spatial import cKDTree
+
+        return cKDTree(ij).query_pairs(dist, output_type="ndarray")
+    k = int(dist)
+    d = np.arange(-k, k + 1)
     di, dj = np.repeat(d, len(d)), np.tile(d, len(d))
-    ci = (s2[:, 0] // 2)[:, None] + di[None, :]
-    cj = (s2[:, 1] // 2)[:, None] + dj[None, :]
-    inside = (2 * ci - s2[:, :1]) ** 2 + (2 * cj - s2[:, 1:]) ** 2 < y[:, None]
-    inside &= (ci >= 0) & (ci < mask.shape[0]) & (cj >= 0) & (cj < mask.shape[1])
-    hit = np.zeros(inside.shape, bool)
-    hit[inside] = mask[ci[inside], cj[inside]]
-    return ~hit.any(axis=1)
+    after = (di > 0) | ((di == 0) & (dj > 0))
+    di, dj = (x[after & (di * di + dj * dj <= dist * dist)] for x in (di, dj))
+    width = shape[1] + 2 * k
+    index = np.full((shape[0] + 2 * k) * width, -1, np.int64)
+    at = (ij[:, 0] + k) * width + (ij[:, 1] + k)
+    index[at] = np.arange(len(ij))
+    other = index[at[:, None] + (di * width + dj)]
+    i, m = np.nonzero(other >= 0)
+    return np.stack([i, other[i, m]], axis=1)
 
 
 def bridge_chords(
@@ -694,6 +910,7 @@ def bridge_chords(
     factor: float = 2.0,
     min_sag: float = 1.0,
     origin: tuple[int, int] = (0, 0),
+    components: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Fill the scallops a radius-``r`` closing leaves between boundary dots.
 
@@ -725,19 +942,19 @@ def bridge_chords(
     pixels are rounded (``np.rint`` rounds halves to even, so the rounding
     of a frame depends on the parity of its offset; `solidify` passes the
     offset of the frame it used before working on the occupied box, keeping
-    its results bit for bit).
+    its results bit for bit).  ``components``: `component_areas` of ``solid``,
+    if at hand.
     """
-    from scipy.spatial import cKDTree
-
     if factor <= 0 or r < 1:
         return solid
     # boundary = an outside pixel among the 8 neighbours (within 1.5 px)
     edge = solid & ~_morph(solid, [1, 1], erode=True)  # the 3x3 square
     o = np.asarray(origin, dtype=np.int64)
-    dots = np.argwhere(mask & edge) + o
+    ij = np.argwhere(mask & edge)
+    dots = ij + o
     if len(dots) < 2:
         return solid
-    pairs = cKDTree(dots).query_pairs(factor * r, output_type="ndarray")
+    pairs = _pairs_within(ij, solid.shape, factor * r)
     if len(pairs) == 0:
         return solid
     pa, pb = dots[pairs[:, 0]].astype(np.float64), dots[pairs[:, 1]].astype(np.float64)
@@ -763,7 +980,7 @@ def bridge_chords(
     scallop = side & (sag >= min_sag)
     rest = ~scallop
     if rest.any():  # a chord across a gap: drawn when one end is a speck
-        lab, area = component_areas(solid)
+        lab, area = component_areas(solid) if components is None else components
         ia, ib = dots[pairs[rest, 0]] - o, dots[pairs[rest, 1]] - o
         speck = np.minimum(area[lab[ia[:, 0], ia[:, 1]]], area[lab[ib[:, 0], ib[:, 1]]])
         rest[rest] = speck < np.pi * r * r
