@@ -204,6 +204,36 @@ def test_outlier_filter_drops_strays_and_keeps_sparse_surface():
     assert not outlier_mask(np.concatenate([surf, strays]), ratio=0).any()
 
 
+def test_outlier_filter_drops_strays_detached_from_the_cloud():
+    """Strays that are each other's neighbours pass the local rule (their d_k is
+    their neighbours'); the detached rule drops them (their component of the
+    neighbour graph holds no core point), and keeps every point of a surface
+    sampled 1:10 along x."""
+    from neusoga_warp.observe import outliers
+
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(40000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    keep = rng.uniform(size=len(p)) < 0.1 + 0.9 * (p[:, 0] + 1) / 2  # density 1:10 along x
+    surf = p[keep][:8000]
+    # 80 strays in 20 clusters of four, each cluster tight and far from the sphere
+    centres = rng.uniform(-1.3, 1.3, (400, 3))
+    centres = centres[np.abs(np.linalg.norm(centres, axis=1) - 1) > 0.35][:20]
+    strays = np.repeat(centres, 4, axis=0) + rng.normal(0, 0.01, (80, 3))
+    cloud = np.concatenate([surf, strays])
+    drop = outliers.outlier_mask(cloud)
+    assert not drop[: len(surf)].any()
+    assert drop[len(surf) :].all()
+    # the local rule alone misses about half of them (0.54 caught)
+    monkey = outliers.DETACH_FACTOR
+    try:
+        outliers.DETACH_FACTOR = np.inf
+        assert outliers.outlier_mask(cloud)[len(surf) :].mean() < 0.7
+    finally:
+        outliers.DETACH_FACTOR = monkey
+    np.testing.assert_array_equal(outliers.outlier_mask_reference(cloud), drop)
+
+
 def test_outlier_params_default_validation_and_metadata():
     import inspect
 

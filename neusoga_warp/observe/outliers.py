@@ -8,11 +8,23 @@ lie on the surface and are close to each other) is dropped, while a sparse
 but evenly sampled part of the cloud (non-uniform density, a thin leg seen
 by a few points) is kept, because its neighbours are just as sparse.
 
-Far-away strays whose neighbours are other strays are not all caught; the
-observation copes with those on its own (a dot alone in a slice is dropped
-by `solidify`'s ``min_area_px``, and the three axes must agree).
+Far-away strays whose neighbours are other strays pass that rule: their
+``d_k`` is as large as their neighbours'.  Uniform strays in the box (the
+bench's 5% outliers) are most of them: on the wallhole at 10k points the
+rule dropped 124 of 464 and kept 104 outside the object's bounding box,
+which the normalization then took as the object's extent (every slice
+moved, the first and last slices held only strays, and the wall's slot came
+out 0.6 of its 2 units too narrow: F@1% 0.872 against 0.989 clean).  So a
+second rule drops the points *detached* from the cloud: with ``s`` the median
+``d_k`` over all points, a point is *core* when its ``k`` neighbours lie
+within ``DETACH_FACTOR * s``; the neighbour pairs closer than that are the
+edges of a graph, and a point whose connected component holds no core point
+is dropped.  An evenly or smoothly sampled surface is one component with
+core points all over (the 1:10 density ramp included); strays in empty
+space form small components of their own.  Both rules share one k-d tree
+query.
 
-``ratio = 0`` turns the filter off.
+``ratio = 0`` turns the filter off (both rules).
 
 Exact up to `EXACT_MAX_POINTS` points; thinned above (issue 15: the exact
 rule took 14.9 s of a 31 s run at 10^7 points).  A larger cloud is thinned
@@ -63,6 +75,9 @@ EXACT_MAX_POINTS = 2_000_000
 THIN_MIN_BITS = 8
 #: bits per axis of the Morton grid (`morton_order`'s default)
 MORTON_BITS = 10
+#: a point is core, and a neighbour pair an edge, within this many times the median
+#: distance to the k-th neighbour (the detached-strays rule, module docstring)
+DETACH_FACTOR = 2.5
 
 
 def outlier_mask(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
@@ -103,20 +118,55 @@ def _rule_in_order(ps: np.ndarray, k: int, ratio: float) -> np.ndarray:
 
     n = len(ps)
     tree = cKDTree(ps, balanced_tree=False, compact_nodes=False)  # ~3x faster to build
-    dk = np.empty(n)
+    dist = np.empty((n, k))
     nb = np.empty((n, k), np.int32 if n < 2**31 else np.int64)
     for i0 in range(0, n, QUERY_BLOCK):
         d, idx = tree.query(ps[i0 : i0 + QUERY_BLOCK], k=k + 1, workers=-1)
-        dk[i0 : i0 + len(d)] = d[:, k]  # column 0 is the point itself
+        dist[i0 : i0 + len(d)] = d[:, 1:]  # column 0 is the point itself
         nb[i0 : i0 + len(d)] = idx[:, 1:]
     del tree
+    dk = dist[:, k - 1]
     drop = np.empty(n, bool)
     for i0 in range(0, n, QUERY_BLOCK):
         s = np.sort(dk[nb[i0 : i0 + QUERY_BLOCK]], axis=1)
         h = k // 2
         local = s[:, h] if k % 2 else (s[:, h - 1] + s[:, h]) / 2  # np.median's arithmetic
         drop[i0 : i0 + len(s)] = dk[i0 : i0 + len(s)] > ratio * local
+    drop |= _detached(dist, nb)
     return drop
+
+
+def _detached(dist: np.ndarray, nb: np.ndarray) -> np.ndarray:
+    """(n,) bool: the points whose component of the neighbour graph holds no core point
+    (module docstring); ``dist``, ``nb``: each point's k neighbours, nearest first.
+
+    Every core point is one node, so only the edges that touch a non-core
+    point are looked at: on a clean cloud there are few or none.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    thr = DETACH_FACTOR * float(np.median(dist[:, -1]))
+    core = dist[:, -1] <= thr
+    loose = np.flatnonzero(~core)
+    if len(loose) == 0:
+        return np.zeros(len(dist), bool)
+    node = np.zeros(len(dist), np.int64)  # core points: node 0
+    node[loose] = np.arange(1, len(loose) + 1)
+    # edges from a loose point, and from a core point to a loose one
+    ei, ej = np.nonzero(dist[loose] <= thr)
+    a, b = node[loose[ei]], node[nb[loose[ei], ej]]
+    rows = np.flatnonzero(~core[nb].all(axis=1) & core)
+    ci, cj = np.nonzero((dist[rows] <= thr) & ~core[nb[rows]])
+    a = np.concatenate([a, np.zeros(len(ci), np.int64)])
+    b = np.concatenate([b, node[nb[rows[ci], cj]]])
+    m = len(loose) + 1
+    _, comp = connected_components(
+        coo_matrix((np.ones(len(a), bool), (a, b)), shape=(m, m)), directed=False
+    )
+    out = np.zeros(len(dist), bool)
+    out[loose] = comp[1:] != comp[0]
+    return out
 
 
 def outlier_mask_reference(points: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
@@ -128,10 +178,22 @@ def outlier_mask_reference(points: np.ndarray, k: int = 8, ratio: float = 2.0) -
     n = len(p)
     if ratio <= 0 or n <= k + 1:
         return np.zeros(n, bool)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     d, idx = cKDTree(p).query(p, k=k + 1, workers=-1)
     dk = d[:, k]  # column 0 is the point itself
     local = np.median(dk[idx[:, 1:]], axis=1)
-    return dk > ratio * local
+    # detached: components of the graph of neighbour pairs within DETACH_FACTOR * s
+    # that hold no core point (all k neighbours within it)
+    thr = DETACH_FACTOR * np.median(dk)
+    edge = d[:, 1:] <= thr
+    i = np.repeat(np.arange(n), k)[edge.ravel()]
+    j = idx[:, 1:].ravel()[edge.ravel()]
+    _, comp = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)))
+    has_core = np.zeros(comp.max() + 1, bool)
+    has_core[comp[dk <= thr]] = True
+    return (dk > ratio * local) | ~has_core[comp]
 
 
 def _spread_table(bits: int) -> np.ndarray:
