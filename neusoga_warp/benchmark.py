@@ -413,7 +413,11 @@ def run_e2e(
                 )
                 t1 = time.perf_counter()
                 with immediate():  # a scratch file, not one of the command's outputs
-                    export_mesh(res.mesh, Path(tmp) / "mesh.ply")
+                    export_mesh(  # the voxel as `neusoga reconstruct` passes it
+                        res.mesh,
+                        Path(tmp) / "mesh.ply",
+                        voxel=res.model.scale * min(res.grid.spacing),
+                    )
                 res.timings.add("export", time.perf_counter() - t1)
             return res, mem
 

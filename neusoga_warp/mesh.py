@@ -35,6 +35,7 @@ import numpy as np
 from .errors import NeusogaError
 from .grid import GridSpec, default_max_memory
 from .io import atomic_path
+from .memstat import big_empty
 
 MESH_FORMATS = {".ply", ".stl", ".obj", ".off", ".glb"}
 MC_METHODS = ("auto", "vtk", "skimage", "warp")
@@ -190,7 +191,7 @@ def _padded_slab(
     nx, ny, nz = vol.shape
     m = b - a + 1
     if out is None or out.shape[0] < m or out.shape[1:] != (ny + 2, nz + 2):
-        out = np.empty((m, ny + 2, nz + 2), np.float32)
+        out = big_empty((m, ny + 2, nz + 2))  # huge pages from 64 MiB on (memstat)
     out = out[:m]
     s0, s1 = max(a - 1, 0), min(b - 1, nx - 1)  # padded plane i is sample plane i - 1
     lo, hi = s0 + 1 - a, s1 + 2 - a  # out planes holding samples: [lo, hi)
