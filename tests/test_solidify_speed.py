@@ -11,21 +11,16 @@ import importlib
 import numpy as np
 import pytest
 from scipy import ndimage
+from test_observe_fast import random_masks as _random_masks
 
 # the module (neusoga_warp.observe exports the function of the same name)
 sol = importlib.import_module("neusoga_warp.observe.solidify")
 CROSS, SQUARE = sol.CROSS, sol.SQUARE
 
 
-def random_masks(seed, n, max_side=50):
-    """Random masks of every density and shape, some smoothed (runs, holes, saddles)."""
-    rng = np.random.default_rng(seed)
-    for k in range(n):
-        h, w = (int(x) for x in rng.integers(1, max_side, 2))
-        m = rng.random((h, w)) < rng.uniform(0.02, 0.95)
-        if k % 3 == 1:
-            m = ndimage.binary_opening(m) | ndimage.binary_closing(m)
-        yield m
+def random_masks(seed, n):
+    """`test_observe_fast.random_masks`, up to 50 px a side."""
+    return _random_masks(seed, n, max_side=50)
 
 
 def dot_images(seed, n):
