@@ -66,12 +66,13 @@ def big_empty(shape, dtype=np.float32) -> np.ndarray:
     Writing a fresh volume costs its first touch: one page fault per 4 KiB
     page, each zeroing its page.  On this project's 2-core VM (transparent
     huge pages in ``madvise`` mode, as on most distributions) the first write
-    of a 1024^3 float32 volume took 8.0 s and the second 0.54 s.  Mapped
-    anonymously with ``MADV_HUGEPAGE`` the kernel faults 2 MiB pages instead,
-    and the same first write took 1.4 s.  The data starts on a 2 MiB boundary
-    (so page-aligned for every kernel).  Where ``madvise`` or the flag is
-    missing (not Linux) this is ``np.empty`` aligned to a page.  The memory is
-    freed with the array (it holds the mapping).
+    of a 1024^3 float32 volume took 1.15-6.0 s in separate processes and the
+    second 0.5 s.  Mapped anonymously with ``MADV_HUGEPAGE`` the kernel faults
+    2 MiB pages instead, and the same first write took 0.9-1.1 s.  The data
+    starts on a 2 MiB boundary, or on a page below the threshold: aligned for
+    every kernel (PoCL's float8 stores need 32 bytes).  Where ``madvise`` or
+    the flag is missing (not Linux) this is ``np.empty`` aligned to a page.
+    The memory is freed with the array (it holds the mapping).
     """
     dtype = np.dtype(dtype)
     shape = tuple(int(s) for s in np.atleast_1d(shape))

@@ -147,7 +147,9 @@ class Backend(abc.ABC):
         rows = int(max(1, min(nx, budget // max(per_row, 1))))
         if out is None:
             check_output_fits(grid, bytes_per_voxel=4 * (len(PART_NAMES) if parts else 1))
-            out = aligned_empty(grid.shape)
+            # page-aligned (CPU OpenCL writes a USE_HOST_PTR buffer in place and the
+            # float8 kernels store 32-byte vectors; np.empty only aligns to 16 bytes)
+            out = big_empty(grid.shape)
         elif out.shape != grid.shape or out.dtype != np.float32:
             raise NeusogaError(f"output array must be float32 of shape {grid.shape}")
         extra = {k: big_empty(grid.shape) for k in PART_NAMES[:-1]} if parts else None
@@ -285,17 +287,6 @@ class KernelBackend(Backend):
         if parts:
             return {k: np.concatenate([b[k] for b in blocks]) for k in PART_NAMES}
         return np.concatenate(blocks)
-
-
-def aligned_empty(shape, dtype=np.float32) -> np.ndarray:
-    """An uninitialized C-order array whose data starts on a page (4096-byte) boundary.
-
-    `Backend.evaluate_grid` allocates its output so: CPU OpenCL devices write a
-    USE_HOST_PTR buffer in place, and the float8 kernels store 32-byte vectors
-    into it (np.empty only guarantees 16-byte alignment).  Large volumes are on
-    huge pages (`memstat.big_empty`: their first write is several times cheaper).
-    """
-    return big_empty(shape, dtype)
 
 
 def _f32(x) -> np.ndarray:

@@ -59,7 +59,8 @@ import numpy as np
 
 from ..errors import BackendUnavailable, NeusogaError
 from ..grid import GridSpec
-from .base import KernelBackend, aligned_empty, writable_volume
+from ..memstat import big_empty
+from .base import KernelBackend, writable_volume
 from .plan import BlockPlan, ModelPlan, SheetTable, StackTable, opencl_source_prelude, plane_axes
 
 INSTALL_HINT = 'pip install "neusoga-warp[opencl]"'
@@ -375,7 +376,7 @@ class OpenCLBackend(KernelBackend):
         ``host``: a contiguous float32 array of ``shape`` to use (else a new aligned one)."""
         cl = self._cl
         if host is None:
-            host = aligned_empty(shape)
+            host = big_empty(shape)
         self._check_alloc(host.nbytes)
         if host.size == 0:
             return host, self._out(4)
