@@ -294,3 +294,40 @@ def test_sparse_gap_is_bridged_not_dented():
     assert errs[False].min() < -5.0
     assert errs[True].min() > -4.5
     assert np.sqrt(np.mean(errs[True] ** 2)) < 0.7 * np.sqrt(np.mean(errs[False] ** 2))
+
+
+def _cone_fit(n, seed=0):
+    """A 45-degree cone band around the slice at w = 0 (radius 0.5 there, R = 128), ``n``
+    points over the fit's band (+-1.5 slice spacings of 64 slices), the slab +-0.75 of
+    them rasterized: the mean signed radial error of the fitted ring (px) and the ring."""
+    from neusoga_warp.observe.fit import fit_rings
+
+    r_, p_ = 128, 2.0 / 128
+    hw = 1.5 * 2.0 / 64
+    rng = np.random.default_rng(seed)
+    th, w = rng.uniform(0, 2 * np.pi, n), rng.uniform(-hw, hw, n)
+    uv = (0.5 + w)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+    slab = np.abs(w) <= 0.75 * 2.0 / 64
+    sol = solidify(
+        rasterize(uv[slab], r_), radius_cap=6, open_radius_cap=24, chord_factor=2.0, sheet_px=1
+    )
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=r_)
+    (ring,) = fit_rings(dense, uv, pixel=p_, w=w)
+    return float(((np.hypot(*_on_polygon(ring).T) - 0.5) / p_).mean()), ring, (dense, uv, w)
+
+
+def test_dense_band_is_read_through_the_cap():
+    """20x the fit's cap of points on a sloped band: the fit reads an even subsample
+    (`fit_cap`), the same ring as that subsample passed alone, and its error is what the
+    cap's own density gives.  With every point it was 1.9 px outward (the nearest points
+    of each ring sample all on the band's outer edge), against 0.7 px at the cap."""
+    from neusoga_warp.observe.fit import even_subsample, fit_cap, fit_rings
+
+    cap = fit_cap(128)
+    err_dense, ring, (dense, uv, w) = _cone_fit(20 * cap)
+    keep = even_subsample(len(uv), cap)
+    (same,) = fit_rings(dense, uv[keep], pixel=2.0 / 128, w=w[keep])
+    np.testing.assert_array_equal(ring, same)
+    err_cap, _, _ = _cone_fit(cap)
+    assert abs(err_dense) < 1.0, err_dense
+    assert abs(err_dense - err_cap) < 0.3, (err_dense, err_cap)

@@ -27,7 +27,7 @@ from ..progress import NullProgress, Progress
 from ..rings import signed_area
 from ..timings import Timings, stage
 from .contours import mask_to_rings
-from .fit import FIT_SLAB_SPACINGS, MAX_SLAB_POINTS, MAX_VIEW_POINTS, even_subsample
+from .fit import FIT_SLAB_SPACINGS, even_subsample, fit_cap
 from .normalize import normalize, pca_frame
 from .outliers import outlier_mask
 from .raster import pixel_index, raster_counts, slab_layouts
@@ -504,7 +504,7 @@ def observe_cloud(
             # past the fit's cap only the even subsample it would read (the same points)
             vp = None
             if params.fit == "points":
-                sel = even_subsample(len(q), MAX_VIEW_POINTS)
+                sel = even_subsample(len(q), fit_cap(R, view=True))
                 vp = np.empty((len(sel), 2), np.float32)
                 vp[:, 0], vp[:, 1] = q[sel, u], q[sel, v]
             tasks.append(image_task(mask, params, points=vp))
@@ -513,6 +513,7 @@ def observe_cloud(
     # slices: one sort per axis (the three side by side), slabs are contiguous ranges of it
     keep = params.mend_px > 0  # solid areas come back for mend_stack
     fit = params.fit == "points"
+    slab_cap = fit_cap(R)  # the most points a slice's fit reads (`fit.fit_cap`)
     with stage(timings, "slices: sort"):
         layouts = slab_layouts(
             q, slices=params.slices, gamma=params.gamma, R=R, threads=min(workers, 2)
@@ -533,10 +534,11 @@ def observe_cloud(
                 hw = max(lay.half_width, FIT_SLAB_SPACINGS * lay.spacing)
                 f0 = np.searchsorted(ws, lay.positions - hw, side="left")
                 f1 = np.searchsorted(ws, lay.positions + hw, side="right")
-                # a cloud whose slabs exceed the fit's cap (10^7 points) gathers each
-                # slab's subsample straight from q; else (u, v) of all points once
+                # a cloud whose slabs exceed the fit's cap (~10^5 points and more)
+                # gathers each slab's subsample straight from q; else (u, v) of all
+                # points once
                 uv32 = None
-                if (f1 - f0).max(initial=0) <= MAX_SLAB_POINTS:
+                if (f1 - f0).max(initial=0) <= slab_cap:
                     uv32 = np.empty((len(q), 2), np.float32)
                     uv32[:, 0], uv32[:, 1] = q[lay.order, uvc[0]], q[lay.order, uvc[1]]
             for k, ((i0, i1), alpha) in enumerate(zip(lay.bounds, lay.positions, strict=True)):
@@ -546,7 +548,7 @@ def observe_cloud(
                     # the even subsample fit_rings would take of a slab over its cap (the
                     # same points in the same order), gathered here instead of all of them
                     m = f1[k] - f0[k]
-                    sel = f0[k] + even_subsample(m, MAX_SLAB_POINTS)
+                    sel = f0[k] + even_subsample(m, slab_cap)
                     sp = np.empty((len(sel), 3), np.float32)
                     if uv32 is not None:
                         sp[:, :2] = uv32[sel]

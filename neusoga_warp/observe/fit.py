@@ -77,8 +77,20 @@ LOCAL_PROBES = 16  # spacing probes whose median nearest-neighbour distance is t
 #: a slab with its slope, and the fit there stays what the median made it)
 LOCAL_MARGIN = 1.5
 SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
-MAX_SLAB_POINTS = 100_000  # most points a slab's fit reads (an even subsample beyond)
-MAX_VIEW_POINTS = 1_000_000  # most points a view's fit reads
+#: most points a slice's fit reads, per pixel of the raster's side R (an even subsample of
+#: its band beyond: 3,072 at the default R = 128).  Denser is worse, not better: the
+#: NEIGHBOURS nearest points of a ring sample then all lie on the near edge of the
+#: band instead of across it, and the line in w no longer reads the section at the
+#: slice (10^6 bunny points: F@0.5% 0.932 with every point, 0.976 with this cap;
+#: README design notes, "The fit's point cap").  A cloud of ~10^5 points or fewer
+#: is below it in every slice
+SLAB_POINTS_PER_R = 24
+VIEW_POINTS_PER_R = 240  # ... and a view's (30,720 at R = 128)
+
+
+def fit_cap(R: int, view: bool = False) -> int:
+    """The most points the fit of one image of an ``R x R`` raster reads."""
+    return int(R) * (VIEW_POINTS_PER_R if view else SLAB_POINTS_PER_R)
 
 
 def even_subsample(m: int, cap: int) -> np.ndarray:
@@ -586,11 +598,10 @@ def fit_rings(
     tree, pts, wp = None, None, None
     spacing = 1.0
     local_spacing = None
-    if uv is not None and len(uv) > (cap := MAX_VIEW_POINTS if outer else MAX_SLAB_POINTS):
-        # a very dense image (10^7 points: a slab holds ~5 10^5, a view all of
-        # them): an even subsample (every k-th point) still has tens of points per
-        # pixel of boundary, and its k-d tree costs a fraction.  Images of clouds up
-        # to ~10^6 points are below the caps and read every point.
+    if uv is not None and len(uv) > (cap := fit_cap(round(2.0 / pixel), outer)):
+        # a dense image: an even subsample (every k-th point; `fit_cap`).  The
+        # pipeline gathers that subsample itself (`observe_cloud`), so this only
+        # acts for a caller that passes every point.
         keep = even_subsample(len(uv), cap)
         uv = uv[keep]
         w = None if w is None else w[keep]
