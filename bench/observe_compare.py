@@ -6,7 +6,7 @@ child process per version (``PYTHONPATH`` = this checkout, or ``--base``: a
 package root such as ``git archive <commit> | tar -x -C DIR``) then runs
 every task as the pool does with one worker (solidify, nesting, mend, trace,
 fit: `run_images`), timing the process's CPU, and returns every image's
-rings, packed solid, radius, thin area and mended flag.  The two versions
+rings, radius, thin area and mended flag.  The two versions
 alternate, ``--repeat`` times; the script prints the images whose results
 differ (none is the claim) and the CPU seconds of each run
 (``--solidify-only``: solidify and the nesting of every crop only, their
@@ -65,8 +65,7 @@ cpu = time.process_time() - c0
 out = []
 for r in res:
     rings = [] if r.sheet is None else [x.tobytes() + str(x.shape).encode() for x in r.sheet.rings]
-    solid = None if r.solid is None else (r.solid[0].tobytes(), r.solid[1], r.solid[2])
-    out.append((rings, solid, r.radius, r.thin, r.mended))
+    out.append((rings, r.radius, r.thin, r.mended))
 pickle.dump((cpu, out), open(sys.argv[2], "wb"))
 """
 

@@ -68,33 +68,50 @@ def test_workers_bit_identical():
     assert serial.metadata["slices_mended"] == pooled.metadata["slices_mended"]
 
 
+def test_chunked_pool_matches_serial(monkeypatch, tmp_path):
+    """Runs of 2-4 slices per pool task, mended across the seams between runs: the
+    same model file as one process observing each stack in one run."""
+    import neusoga_warp.observe.cloud as cloud
+    from neusoga_warp.model import Params, save_model
+
+    pts, _ = SHAPES["box"](1500, np.random.default_rng(1234))
+    params = Params(raster=128)
+    monkeypatch.setattr(cloud, "CHUNK_SLICES", 3)
+    files = []
+    for workers in (1, 2):
+        model = build_model(pts, params, workers=workers, resolve=False)
+        files.append(tmp_path / f"w{workers}.json")
+        save_model(model, files[-1])
+    assert sum(model.metadata["slices_mended"].values()) > 10  # mending is exercised
+    assert [len(st.sheets) for st in model.stacks] == [28, 19, 14]  # 9, 6 and 5 runs
+    assert files[0].read_bytes() == files[1].read_bytes()
+
+
 _ORIGINAL = {}
 
 
-def _failing_solidify(i, trace):  # module level: the pool pickles it by name
-    if i == 7:
-        raise ValueError("solidify failed on image 7")
-    return _ORIGINAL["solid"](i, trace)
+def _failing_chunk(a, b, stack):  # module level: the pool pickles it by name
+    if a <= 7 < b:
+        raise ValueError("observing image 7 failed")
+    return _ORIGINAL["chunk"](a, b, stack)
 
 
-def _failing_mend(i, *args):
-    if i == 9:
-        raise RuntimeError("mend failed on slice 9")
-    return _ORIGINAL["mend"](i, *args)
+def _failing_seam(b, solids):
+    raise RuntimeError(f"mending slice {b} failed")
 
 
 def test_pool_task_error_reaches_the_caller(monkeypatch):
     """A task that fails in a worker raises its error in the caller (the rest of
-    the queue is dropped), and one that fails while mending does too."""
+    the queue is dropped): a run of slices, and a seam between two runs."""
     import neusoga_warp.observe.cloud as cloud
 
     rng = np.random.default_rng(1234)
     pts, _ = SHAPES["torus"](3000, rng)
-    _ORIGINAL.update(solid=cloud._solidify_task, mend=cloud._mend_task)
-    monkeypatch.setattr(cloud, "_solidify_task", _failing_solidify)
+    _ORIGINAL["chunk"] = cloud._chunk_task
+    monkeypatch.setattr(cloud, "_chunk_task", _failing_chunk)
     with pytest.raises(ValueError, match="image 7"):
         build_model(pts, workers=2)
-    monkeypatch.setattr(cloud, "_solidify_task", _ORIGINAL["solid"])
-    monkeypatch.setattr(cloud, "_mend_task", _failing_mend)
-    with pytest.raises(RuntimeError, match="slice 9"):
+    monkeypatch.setattr(cloud, "_chunk_task", _ORIGINAL["chunk"])
+    monkeypatch.setattr(cloud, "_seam_task", _failing_seam)
+    with pytest.raises(RuntimeError, match="mending slice"):
         build_model(pts, workers=2)

@@ -406,7 +406,7 @@ def test_mend_slice_and_mend_stack_agree():
         return (np.packbits(m), m.shape, (0, 0))
 
     solids = [pack(disk), None, pack(disk), pack(disk)]  # slice 1 empty: a crack
-    task = ImageTask(None, (0, 0), params, True)
+    task = ImageTask(None, (0, 0), params)
     mended = mend_stack(solids, params)
     assert set(mended) == {1}
     sheet, did, _, _ = mend_slice(task, solids[0], solids[1], solids[2])

@@ -54,7 +54,6 @@ class ImageTask:
 
     ``crop``: the occupied part of the R x R raster mask (`crop_box`), None
     for an empty image; ``offset``: its first pixel (iu, iv) in the raster;
-    ``keep_mask``: also send the solid area back (slices, for `mend_stack`);
     ``points``: the points its rings are fitted to (`trace_rings`): a slab's
     (m, 3) float32 ``(u, v, w - alpha)``, a view's (m, 2) ``(u, v)`` (the
     silhouette goes through the outermost points), or None.
@@ -65,7 +64,6 @@ class ImageTask:
     crop: np.ndarray | None
     offset: tuple[int, int]
     params: Params
-    keep_mask: bool = False
     points: np.ndarray | None = None
     is_slice: bool = False
 
@@ -74,8 +72,9 @@ class ImageTask:
 class ImageResult:
     """What `observe_image` sends back: the sheet, the closing radius and seconds spent.
 
-    ``solid``: with ``keep_mask``, ``(np.packbits(mask), mask.shape, offset)``
-    of the solid area (None for an empty image); else None.
+    ``solid``: for a slice solidified to be mended (``trace=False``),
+    ``(np.packbits(mask), mask.shape, offset)`` of the solid area (None for
+    an empty image); it stays in the worker (`observe_chunk`).
     ``thin``: for a slice observed with ``delta_px = 0`` (auto), the solid's
     area and the part of it thinner than the auto delta could keep
     (`fit.thin_area`), pixels; else None.
@@ -116,16 +115,15 @@ def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | No
 def image_task(
     mask: np.ndarray,
     params: Params,
-    keep_mask: bool = False,
     points: np.ndarray | None = None,
     is_slice: bool = False,
 ) -> ImageTask:
     """The task of a full R x R raster mask: its `crop_box` crop (None when empty)."""
     box = crop_box(mask, params)
     if box is None:
-        return ImageTask(None, (0, 0), params, keep_mask, is_slice=is_slice)
+        return ImageTask(None, (0, 0), params, is_slice=is_slice)
     crop = np.ascontiguousarray(mask[box[0] : box[1], box[2] : box[3]])
-    return ImageTask(crop, (box[0], box[2]), params, keep_mask, points, is_slice)
+    return ImageTask(crop, (box[0], box[2]), params, points, is_slice)
 
 
 def trace_rings(
@@ -204,7 +202,7 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
 
     ``trace=False`` (a slice that `mend_slice` traces once its neighbours are
     solid): solidify only; the result's ``sheet`` is None and ``solid`` holds
-    the solid area whatever ``keep_mask`` says.
+    the solid area.
     """
     params = task.params
     if task.crop is None:
@@ -225,9 +223,8 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
     t1 = time.perf_counter()
     rings = trace_rings(sol.mask, task.offset, params, task.points) if trace else None
     t2 = time.perf_counter()
-    # a slice's solid area travels back, bit-packed, for `mend_stack` (slices only)
-    keep = task.keep_mask or not trace
-    solid = (np.packbits(sol.mask), sol.mask.shape, task.offset) if keep else None
+    # a slice's solid area, bit-packed, for `mend_slice`
+    solid = None if trace else (np.packbits(sol.mask), sol.mask.shape, task.offset)
     thin = None
     if params.delta_px == 0 and task.points is not None and task.points.shape[1] == 3:
         from .fit import thin_area
@@ -301,6 +298,8 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+CHUNK_SLICES = 16  # slices per pool task (`_chunks`)
+
 _TASKS: list | None = None  # a pool worker's tasks, inherited by fork (`_worker_init`)
 
 
@@ -312,12 +311,73 @@ def _worker_init(parent: int, tasks: list) -> None:
     _TASKS = tasks
 
 
-def _solidify_task(i: int, trace: bool) -> ImageResult:
-    return observe_image(_TASKS[i], trace)
+def _chunk_task(a: int, b: int, stack) -> list[ImageResult]:
+    return observe_chunk(_TASKS, a, b, stack)
 
 
-def _mend_task(i: int, prev, cur, nxt):
-    return mend_slice(_TASKS[i], prev, cur, nxt)
+def _seam_task(b: int, solids: list) -> list[tuple[Sheet, bool, float, float]]:
+    return mend_seam(_TASKS, b, solids)
+
+
+def observe_chunk(tasks: list[ImageTask], a: int, b: int, stack=None) -> list[ImageResult]:
+    """The `ImageResult` of ``tasks[a:b]``, in order (one pool task).
+
+    ``stack``: ``(start, stop)`` of the slice stack that holds ``a .. b - 1``:
+    every slice is solidified, then mended from its neighbours and traced
+    (`mend_slice`), except a slice next to another chunk of the stack: its
+    ``sheet`` is left None for `mend_seam`, and the two slices on this side
+    of each such seam keep their ``solid``.  None: each task observed in one
+    step (`observe_image`).
+    """
+    if stack is None:
+        return [observe_image(t) for t in tasks[a:b]]
+    out = [observe_image(t, trace=False) for t in tasks[a:b]]
+
+    def packed(j):
+        return out[j - a].solid if a <= j < b else None
+
+    lo, hi = stack
+    for j in range(a if a == lo else a + 1, b if b == hi else b - 1):
+        r = out[j - a]
+        r.sheet, r.mended, r.mend_s, r.trace_s = mend_slice(
+            tasks[j], packed(j - 1), r.solid, packed(j + 1)
+        )
+    seams = ([a, a + 1] if a > lo else []) + ([b - 2, b - 1] if b < hi else [])
+    for j, r in enumerate(out, a):
+        if j not in seams:
+            r.solid = None  # the other solids stay in the worker
+    return out
+
+
+def mend_seam(
+    tasks: list[ImageTask], b: int, solids: list
+) -> list[tuple[Sheet, bool, float, float]]:
+    """`mend_slice` of slices ``b - 1`` and ``b``, the two sides of a seam between chunks.
+
+    ``solids``: the bit-packed solids of slices ``b - 2 .. b + 1``.
+    """
+    return [mend_slice(tasks[b - 1 + k], *solids[k : k + 3]) for k in (0, 1)]
+
+
+def _chunks(tasks: list[ImageTask], groups, workers: int) -> list[tuple[int, int, object]]:
+    """The tasks ``(a, b, stack)`` of `observe_chunk`, the largest first.
+
+    With several workers each stack is cut into runs of about `CHUNK_SLICES`
+    slices (at least 2, for `mend_seam`), in this process one run per stack;
+    the other tasks go one by one.  The size of a task is its crops' pixels.
+    """
+    n = len(tasks)
+    in_stack = np.zeros(n, bool)
+    out = []
+    for start, count in groups:
+        in_stack[start : start + count] = True
+        m = max(1, min(count // 2, round(count / CHUNK_SLICES))) if workers > 1 else 1
+        cuts = start + (np.arange(m + 1) * count) // m
+        stack = (start, start + count)
+        out += [(a, b, stack) for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True)]
+    out += [(j, j + 1, None) for j in np.flatnonzero(~in_stack).tolist()]
+    size = np.cumsum([0] + [t.crop.size if t.crop is not None else 0 for t in tasks])
+    return sorted(out, key=lambda c: (-int(size[c[1]] - size[c[0]]), c[0]))
 
 
 def _pool(workers: int, tasks: list):
@@ -347,46 +407,30 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
     """The final `ImageResult` of every task, in order; a process pool when workers > 1.
 
     ``groups``: ``(start, count)`` of each slice stack in ``tasks``.  Those
-    slices are solidified first and traced by `mend_slice` once they and
-    their neighbours are solid (mended from them on the way), so no slice is
-    traced twice; the result's ``sheet`` is the final one, ``trace_s`` the
-    tracing, and ``mended`` / ``mend_s`` are set.  The other tasks are
-    observed in one step (`observe_image`).  Work is handed out largest crop
-    first, one task at a time, so both workers stay busy to the end; the
-    results do not depend on the order or the number of workers.
+    slices are solidified, mended from their neighbours and traced by
+    `observe_chunk`, a run of neighbouring slices per pool task (one stack
+    per task in this process), the two slices at a seam between runs by
+    `mend_seam` once both runs are done; the result's ``sheet`` is the final
+    one, ``trace_s`` the tracing, and ``mended`` / ``mend_s`` are set.  The
+    other tasks are observed one by one (`observe_image`).  Work is handed
+    out largest first, the seams as they become ready, so both workers stay
+    busy to the end; the results do not depend on the order, the runs or the
+    number of workers.
     """
     n = len(tasks)
-    group_of = np.full(n, -1)
-    for g, (start, count) in enumerate(groups):
-        group_of[start : start + count] = g
     results: list = [None] * n
-
-    def neighbours(j):
-        """Indices of j's slice and its two neighbours in its stack (None outside)."""
-        g = group_of[j]
-        return [k if 0 <= k < n and group_of[k] == g else None for k in (j - 1, j, j + 1)]
-
-    def finish(j, res):
-        sheet, mended, mend_s, trace_s = res
-        r = results[j]
-        r.sheet, r.mended, r.mend_s, r.trace_s = sheet, mended, mend_s, trace_s
-        progress.update()
-
-    def mend_args(j):
-        return [results[k].solid if k is not None else None for k in neighbours(j)]
-
-    pool = _pool(workers, tasks) if workers > 1 and n > 1 else None
+    chunks = _chunks(tasks, groups, workers)
+    pool = _pool(workers, tasks) if workers > 1 and len(chunks) > 1 else None
     if pool is None:
-        for j, t in enumerate(tasks):
-            results[j] = observe_image(t, trace=group_of[j] < 0)
-            if group_of[j] < 0:
-                progress.update()
-        for j in np.flatnonzero(group_of >= 0):
-            finish(j, mend_slice(tasks[j], *mend_args(j)))
+        for a, b, stack in chunks:
+            results[a:b] = observe_chunk(tasks, a, b, stack)
+            progress.update(b - a)
         return results
-    import queue
     import warnings
+    from concurrent.futures import FIRST_COMPLETED, wait
 
+    # a seam b (between chunks [., b) and [b, .)) waits on its two chunks
+    waiting = {a: 2 for a, _, stack in chunks if stack is not None and a > stack[0]}
     with pool, warnings.catch_warnings():
         # Python >= 3.12 warns when forking a process that has threads (a Warp
         # or PoCL thread pool may exist here); the workers only run NumPy/SciPy
@@ -394,40 +438,32 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
         warnings.filterwarnings(
             "ignore", message=r".*fork\(\) may lead to deadlocks", category=DeprecationWarning
         )
-        finished: queue.SimpleQueue = queue.SimpleQueue()
-
-        def submit(kind, j, fn, *args):
-            fut = pool.submit(fn, j, *args)
-            fut.add_done_callback(lambda f: finished.put((kind, j, f)))
-
-        size = [t.crop.size if t.crop is not None else 0 for t in tasks]
-        for j in sorted(range(n), key=lambda k: (-size[k], k)):
-            submit("solid", j, _solidify_task, bool(group_of[j] < 0))
-        solid_done = np.zeros(n, bool)
-        submitted = np.zeros(n, bool)
-        left = n + int((group_of >= 0).sum())  # solidify tasks + mend tasks
+        pending = {pool.submit(_chunk_task, *c): c for c in chunks}
         try:
-            while left:
-                kind, j, fut = finished.get()
-                left -= 1
-                res = fut.result()
-                if kind == "mend":
-                    finish(j, res)
-                    continue
-                results[j] = res
-                solid_done[j] = True
-                if group_of[j] < 0:
-                    progress.update()
-                    continue
-                for k in neighbours(j):
-                    if k is None or submitted[k]:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    a, b, stack = pending.pop(fut)
+                    if stack == "seam":  # slices a, a + 1
+                        for r, res in zip(results[a:b], fut.result(), strict=True):
+                            r.sheet, r.mended, r.mend_s, r.trace_s = res
+                        progress.update(2)
                         continue
-                    if all(m is None or solid_done[m] for m in neighbours(k)):
-                        submitted[k] = True
-                        submit("mend", k, _mend_task, *mend_args(k))
+                    results[a:b] = fut.result()
+                    progress.update(sum(r.sheet is not None for r in results[a:b]))
+                    for seam in (a, b):
+                        if seam not in waiting:
+                            continue
+                        waiting[seam] -= 1
+                        if not waiting[seam]:
+                            solids = [results[k].solid for k in range(seam - 2, seam + 2)]
+                            fut = pool.submit(_seam_task, seam, solids)
+                            pending[fut] = (seam - 1, seam + 1, "seam")
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)  # a task failed: drop the rest
             raise
+    for r in results:
+        r.solid = None
     return results
 
 
@@ -511,7 +547,6 @@ def observe_cloud(
             stage_of.append(f"view {VIEW_NAMES[a]}")
     del axis_pix
     # slices: one sort per axis (the three side by side), slabs are contiguous ranges of it
-    keep = params.mend_px > 0  # solid areas come back for mend_stack
     fit = params.fit == "points"
     slab_cap = fit_cap(R)  # the most points a slice's fit reads (`fit.fit_cap`)
     with stage(timings, "slices: sort"):
@@ -557,10 +592,10 @@ def observe_cloud(
                         sp[:, 0], sp[:, 1] = q[rows, uvc[0]], q[rows, uvc[1]]
                     sp[:, 2] = ws[sel] - alpha
                 if i1 == i0:
-                    tasks.append(ImageTask(None, (0, 0), params, keep, is_slice=True))
+                    tasks.append(ImageTask(None, (0, 0), params, is_slice=True))
                 else:
                     mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
-                    tasks.append(image_task(mask, params, keep, sp, is_slice=True))
+                    tasks.append(image_task(mask, params, sp, is_slice=True))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
             lay.order = lay.sorted_w = None  # only the positions are needed from here on
@@ -568,12 +603,11 @@ def observe_cloud(
                 del ws, uv32
     progress.total = len(tasks)
     # slices are traced once mended from their neighbours (`mend_slice`, in the pool)
-    groups = []
-    if keep:
-        start = 3
-        for lay in layouts:
-            groups.append((start, len(lay.positions)))
-            start += len(lay.positions)
+    mending = params.mend_px > 0
+    groups, start = [], 3
+    for lay in layouts:
+        groups.append((start, len(lay.positions)))
+        start += len(lay.positions)
     t0 = time.perf_counter()
     results = run_images(tasks, workers, progress, groups)
     wall = time.perf_counter() - t0
@@ -582,7 +616,7 @@ def observe_cloud(
         for r, st in zip(results, stage_of, strict=True):
             timings.add_worker(f"{st}: solidify", r.solidify_s)
             timings.add_worker(f"{st}: trace+simplify", r.trace_s)
-            if st.startswith("slices") and keep:
+            if st.startswith("slices") and mending:
                 timings.add_worker(f"{st}: mend", r.mend_s)
         timings.workers = workers
         timings.add("solidify+trace+mend (pool)", wall)
@@ -595,7 +629,7 @@ def observe_cloud(
         part = results[k : k + K]
         k += K
         sheets = [r.sheet for r in part]
-        if keep:
+        if mending:
             n_mended.append(sum(r.mended for r in part))
         stacks.append(
             Stack(
@@ -618,7 +652,7 @@ def observe_cloud(
     }
     if slices_auto is not None:
         meta["slices_auto"] = slices_auto
-    if keep:
+    if mending:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
     if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)
         from dataclasses import replace
@@ -668,6 +702,6 @@ def mend_stack(solids: list, params: Params, pts: list | None = None) -> dict[in
             is None
         ):
             continue
-        task = ImageTask(None, (0, 0), params, True, pts[i] if pts else None, is_slice=True)
+        task = ImageTask(None, (0, 0), params, pts[i] if pts else None, is_slice=True)
         out[i] = mend_slice(task, solids[i - 1], solids[i], solids[i + 1])[0]
     return out
