@@ -119,7 +119,7 @@ def main(argv=None) -> int:
                     f"medians wall {m['wall']:.2f} s (least {least:.2f}), "
                     f"CPU main {m['cpu_main']:.2f} + workers {m['cpu_workers']:.2f} s"
                 )
-            ratio = {f: med["base"][f] / med["this"][f] for f in med["base"]}
+            ratio = {f: med["base"][f] / med["this"][f] for f in ("wall", "cpu_main")}
             cpu = {k: med[k]["cpu_main"] + med[k]["cpu_workers"] for k in versions}
             print(
                 f"{a.mesh} {n}: wall {ratio['wall']:.2f}x, CPU {cpu['base'] / cpu['this']:.2f}x "

@@ -6,8 +6,8 @@ once; every slab is a contiguous range of pixel indices, counted with one
 ``bincount``), runs the per-image work (solidify, trace, fit the rings to
 the slab's points and simplify them to control polygons: a pure function of
 the small cropped mask and the slab's points, `observe_image`) in a process
-pool,
-mends slices from their neighbours and records the metadata.  The result is
+pool, a run of neighbouring slices per task (`observe_chunk`), mends slices
+from their neighbours on the way and records the metadata.  The result is
 the same, bit for bit, for any number of workers.
 """
 
@@ -39,7 +39,9 @@ __all__ = [
     "crop_box",
     "default_workers",
     "image_task",
+    "mend_seam",
     "mend_stack",
+    "observe_chunk",
     "observe_cloud",
     "observe_image",
     "quantize_rings",
