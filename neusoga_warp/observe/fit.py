@@ -716,23 +716,32 @@ def contour_displacement_px(stacks, pixel: float, percentile: float = 50.0) -> f
     the ``percentile`` of those over all pairs.  0 when no stack has two
     neighbouring non-empty slices.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
+    # the stacks side by side (the k-d trees release the GIL): the same pairs in order
+    with ThreadPoolExecutor(max_workers=max(1, len(stacks))) as ex:
+        ds = [d for per in ex.map(lambda st: _stack_displacements(st, pixel), stacks) for d in per]
+    return float(np.percentile(ds, percentile)) if ds else 0.0
+
+
+def _stack_displacements(st, pixel: float) -> list[float]:
+    """`contour_displacement_px`'s mean distance of every neighbouring pair of one stack."""
     from scipy.spatial import cKDTree
 
+    # every ring of the stack densified at once, then cut into its slices
+    pts, per_ring = _densify([r for s in st.sheets for r in s.rings], pixel)
+    ring_end = np.concatenate([[0], np.cumsum(per_ring)])
+    cuts = ring_end[np.cumsum([len(s.rings) for s in st.sheets])]
+    dense = np.split(pts, cuts[:-1])
+    trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
     ds = []
-    for st in stacks:
-        # every ring of the stack densified at once, then cut into its slices
-        pts, per_ring = _densify([r for s in st.sheets for r in s.rings], pixel)
-        ring_end = np.concatenate([[0], np.cumsum(per_ring)])
-        cuts = ring_end[np.cumsum([len(s.rings) for s in st.sheets])]
-        dense = np.split(pts, cuts[:-1])
-        trees = [cKDTree(d) if len(d) else None for d in dense]  # each slice's tree once
-        for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
-            if ta is None or tb is None:
-                continue
-            dab, _ = tb.query(a)
-            dba, _ = ta.query(b)
-            ds.append(0.5 * (dab.mean() + dba.mean()))
-    return float(np.percentile(ds, percentile)) if ds else 0.0
+    for (a, ta), (b, tb) in itertools.pairwise(zip(dense, trees, strict=True)):
+        if ta is None or tb is None:
+            continue
+        dab, _ = tb.query(a)
+        dba, _ = ta.query(b)
+        ds.append(0.5 * (dab.mean() + dba.mean()))
+    return ds
 
 
 def thin_area(solid: np.ndarray, width_px: int = THIN_PX) -> tuple[int, int]:
