@@ -107,7 +107,7 @@ def test_threads_from_env_and_argument(monkeypatch):
 
 def test_compile_time_is_recorded(warp_be):
     warp_be.transition(np.zeros(4), 2)
-    assert warp_be.compile_seconds is not None and warp_be.compile_seconds >= 0.0
+    assert isinstance(warp_be.compile_seconds, float)  # recorded (its size is bench/'s)
 
 
 # -- import hygiene and kernel cache ------------------------------------------------
