@@ -65,8 +65,8 @@ THIN_SHARE = (0.02, 0.06)
 THIN_DELTA_PX = 1.5
 TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at least)
 #: ... on a chain of the ring that runs mostly along a thick part of the solid
-#: (half-thickness >= THICK_PROBE_PX; README design notes, "The control polygon's
-#: tolerance")
+#: (THICK_PROBE_PX inside it is still that deep; README design notes, "The control
+#: polygon's tolerance")
 TOL_THICK_SPACINGS = 1.5
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
@@ -206,8 +206,8 @@ def fit_ring(
     """One dense ring (pixel units) -> its fitted curve (m, 2), the indices of its corners,
     the chains of curve indices between them that `fit_rings` reduces to the
     control polygon (all rings of an image together), and which samples lie on a
-    thick part of the solid (half-thickness >= `THICK_PROBE_PX`; None without
-    ``depth`` or points).
+    thick part of the solid (``THICK_PROBE_PX`` along the inward normal still
+    that deep inside it; None without ``depth`` or points).
 
     ``depth``: callable (k, 2) pixel positions -> distance (px) to the
     outside of the solid, or None; with it, the ring never moves inward by
@@ -267,18 +267,16 @@ def fit_ring(
             off = off + _spread_offsets(sw, a, smooth)
         if depth is not None:
             # local half-thickness: the deepest point of the solid along the inward
-            # normal (up to THICK_PROBE_PX); where the ring moves inward it limits the
-            # move (elsewhere the limit, <= 0, is moot), and it tells the thick parts
-            # of the ring from the thin ones (the control polygon's tolerance)
-            steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
-            probe = s[:, None, :] - steps[None, :, None] * nrm[:, None, :]
-            half = depth(probe.reshape(-1, 2)).reshape(m, len(steps)).max(axis=1)
-            thick = half >= THICK_PROBE_PX
+            # normal, where the ring moves inward (elsewhere the limit, <= 0, is moot);
+            # and the thick parts of the ring, for the control polygon's tolerance
             inward = np.flatnonzero(~(off > 0.0))
+            steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
+            probe = s[inward, None, :] - steps[None, :, None] * nrm[inward, None, :]
+            half = depth(probe.reshape(-1, 2)).reshape(len(inward), len(steps)).max(axis=1)
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
-            off[inward] = np.maximum(
-                off[inward], -np.maximum(half[inward] - 0.5 - MIN_HALF_PX, 0.0)
-            )
+            off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
+            # thick where the solid is that deep at the probe's far end, every sample
+            thick = depth(s - THICK_PROBE_PX * nrm) >= THICK_PROBE_PX
         fitted = s + off[:, None] * nrm
         if bridge:
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
