@@ -331,35 +331,3 @@ def test_dense_band_is_read_through_the_cap():
     err_cap, _, _ = _cone_fit(cap)
     assert abs(err_dense) < 1.0, err_dense
     assert abs(err_dense - err_cap) < 0.3, (err_dense, err_cap)
-
-
-def test_thick_parts_take_the_wider_tolerance_thin_walls_the_narrow(monkeypatch):
-    # a filled disk (thick everywhere) and a panel seen edge-on (3 px thick) in one image:
-    # the disk's polygon follows TOL_THICK_SPACINGS, the panel's stays at TOL_SPACINGS
-    from neusoga_warp.observe import fit as F
-
-    rng = np.random.default_rng(11)
-    th = rng.uniform(0, 2 * np.pi, 300)  # ~0.8 px apart: the spacing sets the tolerance
-    disk = np.stack([-0.35 + 0.3 * np.cos(th), 0.3 * np.sin(th)], axis=1)
-    t = rng.uniform(0.1, 0.8, 100)
-    panel = np.stack([t, 0.02 * np.sin(9 * t)], axis=1)  # a gently bent panel
-    uv = np.concatenate([disk, panel])
-    sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
-    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
-    assert len(dense) == 2
-
-    def fitted():
-        rings = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
-        assert len(rings) == 2
-        return sorted(rings, key=lambda r: r[:, 0].mean())  # disk (left), panel
-
-    monkeypatch.setattr(F, "TOL_THICK_SPACINGS", F.TOL_SPACINGS)
-    disk_narrow, panel_narrow = fitted()
-    monkeypatch.setattr(F, "TOL_THICK_SPACINGS", 3.0 * F.TOL_SPACINGS)
-    disk_wide, panel_wide = fitted()
-    assert len(disk_wide) < 0.8 * len(disk_narrow), (len(disk_wide), len(disk_narrow))
-    # the thin panel's polygon is the narrow tolerance's, vertex for vertex
-    np.testing.assert_array_equal(panel_wide, panel_narrow)
-    # and the coarser disk is still the circle within a pixel and a half
-    err = (np.hypot(*(_on_polygon(disk_wide) - [-0.35, 0.0]).T) - 0.3) / P
-    assert np.abs(err).max() < 1.5

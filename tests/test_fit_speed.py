@@ -269,14 +269,3 @@ def test_polygon_keep_selects_the_simplified_points():
         keep = polygon_keep(chains, tol)
         for c, kp, simp in zip(chains, keep, approximate_polygons(chains, tol), strict=True):
             np.testing.assert_array_equal(c[kp], simp)
-
-
-def test_polygon_keep_per_chain_tolerance_is_each_chain_alone():
-    # one tolerance per chain: every chain simplified exactly as with its own scalar
-    rng = np.random.default_rng(8)
-    chains = [wobbly_ring(rng, int(n)) for n in rng.integers(1, 300, 12)]
-    tols = rng.choice([0.3, 1.0, 2.0], len(chains))
-    keep = polygon_keep(chains, tols)
-    for c, kp, tol in zip(chains, keep, tols, strict=True):
-        np.testing.assert_array_equal(kp, polygon_keep([c], float(tol))[0])
-    assert len({int(k.sum()) for k in keep}) > 1  # the tolerances did differ in effect

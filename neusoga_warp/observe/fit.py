@@ -64,10 +64,6 @@ THIN_PX = 2  # parts thinner than 2 * THIN_PX + 1 px are "thin" (thin_area)
 THIN_SHARE = (0.02, 0.06)
 THIN_DELTA_PX = 1.5
 TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at least)
-#: ... on a chain of the ring that runs mostly along a thick part of the solid
-#: (THICK_PROBE_PX inside it is still that deep; README design notes, "The control
-#: polygon's tolerance")
-TOL_THICK_SPACINGS = 1.5
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
@@ -202,12 +198,10 @@ def fit_ring(
     outer: bool = False,
     depth=None,
     bridge: bool = True,
-) -> tuple[np.ndarray, list[int], list[np.ndarray], np.ndarray | None]:
+) -> tuple[np.ndarray, list[int], list[np.ndarray]]:
     """One dense ring (pixel units) -> its fitted curve (m, 2), the indices of its corners,
-    the chains of curve indices between them that `fit_rings` reduces to the
-    control polygon (all rings of an image together), and which samples lie on a
-    thick part of the solid (``THICK_PROBE_PX`` along the inward normal still
-    that deep inside it; None without ``depth`` or points).
+    and the chains of curve indices between them that `fit_rings` reduces to the
+    control polygon (all rings of an image together).
 
     ``depth``: callable (k, 2) pixel positions -> distance (px) to the
     outside of the solid, or None; with it, the ring never moves inward by
@@ -219,7 +213,6 @@ def fit_ring(
     """
     c = _resample(ring, STEP_PX)
     m = len(c)
-    thick = None
     s = _smooth_periodic(c, SMOOTH_PX / STEP_PX)
     sp = _circular_pad(s, 1)
     tan = sp[2:] - sp[:-2]
@@ -267,16 +260,13 @@ def fit_ring(
             off = off + _spread_offsets(sw, a, smooth)
         if depth is not None:
             # local half-thickness: the deepest point of the solid along the inward
-            # normal, where the ring moves inward (elsewhere the limit, <= 0, is moot);
-            # and the thick parts of the ring, for the control polygon's tolerance
+            # normal, where the ring moves inward (elsewhere the limit, <= 0, is moot)
             inward = np.flatnonzero(~(off > 0.0))
             steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
             probe = s[inward, None, :] - steps[None, :, None] * nrm[inward, None, :]
             half = depth(probe.reshape(-1, 2)).reshape(len(inward), len(steps)).max(axis=1)
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
-            # thick where the solid is that deep at the probe's far end, every sample
-            thick = depth(s - THICK_PROBE_PX * nrm) >= THICK_PROBE_PX
         fitted = s + off[:, None] * nrm
         if bridge:
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
@@ -314,7 +304,7 @@ def fit_ring(
         if i1 <= i0:
             i1 += m
         chains.append(np.arange(i0, i1 + 1) % m)
-    return fitted, corners, chains, thick
+    return fitted, corners, chains
 
 
 def _snap_corners(fitted: np.ndarray, corners: list[int], kw: int) -> np.ndarray:
@@ -631,12 +621,8 @@ def fit_rings(
         if local and len(probe) > LOCAL_PROBES:
             local_spacing = _local_spacing(probe, d[:, 1], spacing)
     # the control polygon's tolerance: at least tol_px, and at least a fraction
-    # of the point spacing (the fitted curve is not known better than that); a
-    # chain that runs mostly along a thick part of the solid takes the wider
-    # TOL_THICK_SPACINGS (the polygon there is compact at no cost in F; a thin
-    # wall's two sides keep the narrow one, or the wall frays)
+    # of the point spacing (the fitted curve is not known better than that)
     tol = max(tol_px, TOL_SPACINGS * spacing)
-    tol_thick = max(tol, TOL_THICK_SPACINGS * spacing)
     reach = reach_px if reach_px is not None else float(np.clip(2.5 * spacing, 2.0, 8.0))
     sigma_t = float(np.clip(spacing, 1.0, 4.0))
     smooth = max(OFFSET_SMOOTH_PX, OFFSET_SMOOTH_SPACINGS * spacing)
@@ -684,14 +670,9 @@ def fit_rings(
         for r in rings
     ]
     # Douglas-Peucker on every chain of every ring at once (one pass per level)
-    tols = [
-        tol if thick is None or thick[ch].mean() < 0.5 else tol_thick
-        for _, _, chains, thick in fits
-        for ch in chains
-    ]
-    keep = iter(polygon_keep([f[ch] for f, _, chains, _ in fits for ch in chains], tols))
+    keep = iter(polygon_keep([f[ch] for f, _, chains in fits for ch in chains], tol))
     out = []
-    for r, (fitted, corners, chains, _) in zip(rings, fits, strict=True):
+    for r, (fitted, corners, chains) in zip(rings, fits, strict=True):
         at = np.concatenate([ch[next(keep)][:-1] for ch in chains])
         if len(at) < 3:
             continue

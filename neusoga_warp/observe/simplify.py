@@ -60,17 +60,12 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     ]
 
 
-def polygon_keep(chains: list[np.ndarray], tolerance) -> list[np.ndarray]:
+def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
     """Which points of every chain `approximate_polygons` keeps: (K_i,) bool each
-    (``tolerance > 0``; a caller that needs the kept points' indices, not only them).
-
-    ``tolerance``: one for every chain, or one per chain (a sequence as long
-    as ``chains``): each chain is simplified within its own, exactly as alone.
-    """
+    (``tolerance > 0``; a caller that needs the kept points' indices, not only them)."""
     if not chains:
         return []
     lens = np.array([len(c) for c in chains], np.int64)
-    tols = np.broadcast_to(np.asarray(tolerance, dtype=np.float64), lens.shape)
     offs = np.concatenate(([0], np.cumsum(lens)))
     coords = np.concatenate([c.reshape(-1, 2) for c in chains]).astype(
         np.result_type(*chains), copy=False
@@ -81,13 +76,12 @@ def polygon_keep(chains: list[np.ndarray], tolerance) -> list[np.ndarray]:
     chain[offs[1:][keep] - 1] = True
     starts = offs[:-1][keep]
     ends = offs[1:][keep] - 1
-    tol = tols[keep]  # each pending segment's tolerance: its chain's
     rows, cols = coords[:, 0].copy(), coords[:, 1].copy()
     while len(starts):
         inner = ends - starts - 1
         has = inner > 0
         if not has.all():
-            starts, ends, inner, tol = starts[has], ends[has], inner[has], tol[has]
+            starts, ends, inner = starts[has], ends[has], inner[has]
             if not len(starts):
                 break
         # every interior point of every pending segment, grouped by segment
@@ -111,7 +105,7 @@ def polygon_keep(chains: list[np.ndarray], tolerance) -> list[np.ndarray]:
         sp = seg[perp]
         d[perp] = np.abs(pr[perp] * cos[sp] + pc[perp] * sin[sp] - seg_dist[sp])
         dmax = np.maximum.reduceat(d, first)
-        split = dmax > tol
+        split = dmax > tolerance
         if not split.any():
             break
         # first point of the maximum distance in each segment (np.argmax's choice)
@@ -121,5 +115,4 @@ def polygon_keep(chains: list[np.ndarray], tolerance) -> list[np.ndarray]:
         chain[new] = True
         starts = np.concatenate((starts[split], new))
         ends = np.concatenate((new, ends[split]))
-        tol = np.concatenate((tol[split], tol[split]))
     return [chain[offs[i] : offs[i + 1]] for i in range(len(chains))]
