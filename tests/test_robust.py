@@ -445,3 +445,70 @@ def test_mend_between_fills_a_thin_walls_gap_but_not_a_thin_sliver():
     big = np.zeros_like(wall)
     big[18:62, 68:102] = True
     assert mend_between(big, blob, big, 2) is None
+
+
+# -- thin straight parts linked end to end (solidify(link_ends=True)) ----------
+def _dotted(segments, rng, spacing):
+    """Points along straight segments ((x0, y0), (x1, y1)), ``spacing`` apart (jittered
+    by a tenth of it), from end to end."""
+    pts = []
+    for (x0, y0), (x1, y1) in segments:
+        n = max(2, int(np.hypot(x1 - x0, y1 - y0) / spacing) + 1)
+        t = np.clip(np.linspace(0, 1, n) + rng.uniform(-0.1, 0.1, n) / (n - 1), 0, 1)
+        pts.append(np.stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)], axis=1))
+    return np.concatenate(pts)
+
+
+def test_link_ends_joins_a_walls_gap_and_leaves_openings_alone():
+    """A wall seen edge-on (a dotted line, 6 px between dots) with a 16 px gap the
+    closing cannot bridge (its radius stops at 6): `link_ends` joins the two
+    pieces; a 40 px opening (more than LINK_SPACINGS point spacings) stays open,
+    and nothing links two parallel walls 14 px apart across."""
+    from neusoga_warp.observe.solidify import LINK_SPACINGS
+
+    rng = np.random.default_rng(12)
+    P = 2.0 / R
+    sp = 6 * P
+    gap, opening = 16 * P, 40 * P
+    wall = [((-0.6, 0.3), (-0.02 - gap / 2, 0.3)), ((-0.02 + gap / 2, 0.3), (0.6, 0.3))]
+    # parallel walls 14 px apart: within reach across, but not ahead of either's ends
+    par = [((-0.6, -0.1), (0.6, -0.1)), ((-0.6, -0.1 - 14 * P), (0.6, -0.1 - 14 * P))]
+    wide = [((-0.6, -0.5), (-opening / 2, -0.5)), ((opening / 2, -0.5), (0.6, -0.5))]
+    mask = rasterize(_dotted(wall + par + wide, rng, sp), R)
+    plain = solidify(mask, sheet_px=1).mask
+    linked = solidify(mask, sheet_px=1, link_ends=True).mask
+
+    def row_cover(m, y, x0, x1):  # the share of x0..x1 covered within 2 px of y
+        j = int((y + 1) / P)
+        i0, i1 = int((x0 + 1) / P), int((x1 + 1) / P)
+        return m[i0:i1, j - 2 : j + 3].any(axis=1).mean()
+
+    # the wall's gap: open without the links, closed with them
+    assert row_cover(plain, 0.3, -0.02 - gap / 2, -0.02 + gap / 2) < 0.5
+    assert row_cover(linked, 0.3, -0.02 - gap / 2, -0.02 + gap / 2) == 1.0
+    # the 40 px opening stays open (over LINK_SPACINGS spacings of 6 px)
+    assert 16 <= LINK_SPACINGS * 6 < 40
+    assert row_cover(linked, -0.5, -opening / 4, opening / 4) == 0.0
+    # nothing is added across the parallel walls, nor anywhere far from the dots
+    between = np.zeros_like(mask)  # (the first coordinate is the raster's rows)
+    j0, j1 = int((-0.1 - 14 * P + 1) / P) + 3, int((-0.1 + 1) / P) - 2
+    between[int(0.45 / P) : int(1.55 / P), j0:j1] = True
+    assert not (linked & between).any()
+    near = ndimage.distance_transform_edt(~mask) <= gap / P / 2 + 2
+    assert not (linked & ~plain & ~near).any()
+    # what is added is the gap's strip, 3 px thick (sheet_px = 1), and no more
+    assert (linked & ~plain).sum() <= 3 * (16 + 4)
+
+
+def test_link_ends_leaves_curves_and_blobs_alone():
+    """A dotted arc (a curve: its pieces are not straight lines) and a filled disk
+    are not linked to anything: the same solid with and without `link_ends`."""
+    rng = np.random.default_rng(13)
+    th = np.sort(rng.uniform(0.2, 2.6, 120))
+    arc = 0.5 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    c = pixel_centers(R)
+    uu, vv = np.meshgrid(c, c, indexing="ij")
+    mask = rasterize(arc, R) | ((uu + 0.3) ** 2 + (vv + 0.4) ** 2 < 0.1**2)
+    a = solidify(mask, sheet_px=1).mask
+    b = solidify(mask, sheet_px=1, link_ends=True).mask
+    assert (a ^ b).sum() <= 0.01 * a.sum()

@@ -217,6 +217,7 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
         open_radius_cap=params.open_radius_cap,
         chord_factor=params.chord_factor,
         sheet_px=params.sheet_px,
+        link_ends=task.is_slice,
     )
     if params.holes == "nested" and task.is_slice:  # (a view is a silhouette: filled)
         from .nesting import cut_nested_holes

@@ -54,6 +54,11 @@ The adaptive radius (decision, see README design notes):
   never reaches 0.5, so the panel vanished from the slice.  Parts thinner
   than ``2 sheet_px + 1`` pixels grow to that thickness (`thicken_sheets`);
   ``sheet_px = 0`` turns it off.
+* wall ends linked (``link_ends``, slices only, `link_line_ends`): a wall
+  seen edge-on whose dotted line has a gap wider than the closing bridges
+  falls apart into straight pieces; each piece's open end is joined by a
+  line to the nearest other part ahead of it, within `LINK_SPACINGS` point
+  spacings and `LINK_MAX_DEG` of its direction.
 * slices mended from their neighbours (``mend_px``, `mend_between`, run by
   the pipeline once a whole stack is solid): where both neighbouring slices
   filled a region at least ``2 mend_px + 1`` px wide and a slice did not
@@ -535,6 +540,7 @@ def solidify(
     open_fill: float = 0.25,
     chord_factor: float = 2.0,
     sheet_px: int = 0,
+    link_ends: bool = False,
 ) -> SolidifyResult:
     """Solid area of a dotted raster mask (see module docstring).
 
@@ -556,6 +562,10 @@ def solidify(
         long (`bridge_chords`); 0 turns them off.
     sheet_px : int
         Minimum half-thickness of a part, pixels (`thicken_sheets`); 0: off.
+    link_ends : bool
+        Link the open ends of thin straight parts across gaps of up to
+        `LINK_SPACINGS` point spacings (`link_line_ends`; a slice's walls
+        seen edge-on).
     """
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
@@ -566,10 +576,12 @@ def solidify(
     box = _box(mask)
     radii = _Radii(mask[box], cap + 1, (open_radius_cap if rescue else cap) + 1)
     tried = []
+    spacing = None
     if radius is not None:
         best = radius
     else:
-        r = int(min(cap, max(1, np.ceil(point_spacing_px(mask) / 2.0))))
+        spacing = point_spacing_px(mask)
+        r = int(min(cap, max(1, np.ceil(spacing / 2.0))))
         best = r
         cur = radii.stats(r)
         tried.append((r, *cur))
@@ -624,13 +636,96 @@ def solidify(
     # the closing, the rescue and the chords stay inside the occupied box
     h, w = radii.sub.shape
     solid = _embed(solid[pad : pad + h, pad : pad + w], box, mask.shape, sheet_px)
-    solid = thicken_sheets(drop_small(solid, min_area_px), sheet_px)
+    solid = drop_small(solid, min_area_px)
+    if link_ends:
+        sp = spacing if spacing is not None else point_spacing_px(mask)
+        solid = link_line_ends(solid, LINK_SPACINGS * sp)
+    solid = thicken_sheets(solid, sheet_px)
     out = np.zeros_like(mask)
     out[_grow(box, sheet_px, mask.shape)] = solid
     d2 = None
     if radii.dist_out is not None:
         d2 = (radii.dist_out, (box[0].start - pad, box[1].start - pad))
     return SolidifyResult(out, best, tried, d2)
+
+
+#: `link_line_ends`: gaps up to this many point spacings (`point_spacing_px`) are linked
+LINK_SPACINGS = 3.0
+LINK_MAX_DEG = 25.0  # the most a link may turn from the direction of the part it extends
+LINK_END_PX = 6.0  # a part's direction at an end: its pixels within this far (along it)
+LINK_ASPECT = 3.0  # a part is a line when its length spread is this many times its width's
+
+
+def link_line_ends(solid: np.ndarray, gap: float) -> np.ndarray:
+    """``solid`` with the open ends of its thin straight parts linked across gaps.
+
+    A wall seen edge-on is a dotted line in a sparse slab; where its dots
+    leave a gap wider than the closing bridges, the wall falls apart into
+    pieces, and every such gap is a hole through the solid once the slices
+    are stacked (the bathtub's and the desk's side panels at 10^4 points,
+    where two axes see each panel edge-on).  For each 8-connected part whose
+    pixels spread along one direction at least `LINK_ASPECT` times as much
+    as across it, each end (its extreme pixels along that direction, the
+    direction re-measured on the pixels within `LINK_END_PX` of the end) is
+    joined by a straight 1 px line to the nearest pixel of another part that
+    lies at most ``gap`` px ahead and within `LINK_MAX_DEG` of that
+    direction.  Curved or thick parts, and gaps to nothing, are left as
+    they are; a slice's true opening in a wall is only linked when it is
+    narrower than ``gap`` (a few point spacings: an opening the dots do not
+    resolve either).
+    """
+    if gap < 2.0 or not solid.any():
+        return solid
+    lab, n = ndimage.label(solid, structure=SQUARE)
+    if n < 2:
+        return solid
+    ij = np.argwhere(solid)
+    comp = lab[ij[:, 0], ij[:, 1]]
+    order = np.argsort(comp, kind="stable")
+    bounds = np.searchsorted(comp[order], np.arange(1, n + 2))
+    from scipy.spatial import cKDTree
+
+    tree = None
+    cos_max = math.cos(math.radians(LINK_MAX_DEG))
+    segs = []
+    for c in range(n):
+        p = ij[order[bounds[c] : bounds[c + 1]]].astype(np.float64)
+        if len(p) < 3:
+            continue
+        mu = p.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((p - mu).T))
+        if evals[1] < (LINK_ASPECT**2) * max(evals[0], 0.25):
+            continue  # not a line: a blob, a curve or a corner
+        d = evecs[:, 1]
+        t = (p - mu) @ d
+        for end in (int(np.argmin(t)), int(np.argmax(t))):
+            near = p[np.abs(t - t[end]) <= LINK_END_PX]
+            if len(near) < 2:
+                continue
+            _, vec = np.linalg.eigh(np.cov((near - near.mean(axis=0)).T))
+            o = vec[:, 1] * (1.0 if (vec[:, 1] @ d) * np.sign(t[end]) > 0 else -1.0)
+            e = p[end]
+            if tree is None:
+                tree = cKDTree(ij)
+            cand = np.asarray(tree.query_ball_point(e, gap), dtype=np.int64)
+            cand = cand[comp[cand] != c + 1]
+            if not len(cand):
+                continue
+            v = ij[cand] - e
+            dist = np.hypot(v[:, 0], v[:, 1])
+            ahead = (v @ o) >= cos_max * dist
+            if not ahead.any():
+                continue
+            k = cand[ahead][np.argmin(dist[ahead])]
+            segs.append((e, ij[k].astype(np.float64)))
+    if not segs:
+        return solid
+    out = solid.copy()
+    for a, b in segs:
+        steps = int(np.ceil(np.abs(b - a).max() * 2)) + 1
+        pts = np.rint(a + np.linspace(0.0, 1.0, steps)[:, None] * (b - a)).astype(np.int64)
+        out[pts[:, 0], pts[:, 1]] = True
+    return out
 
 
 def _grow(box: tuple[slice, slice], m: int, shape: tuple[int, int]) -> tuple[slice, slice]:
