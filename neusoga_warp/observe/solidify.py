@@ -58,7 +58,8 @@ The adaptive radius (decision, see README design notes):
   seen edge-on whose dotted line has a gap wider than the closing bridges
   falls apart into straight pieces; each piece's open end is joined by a
   line to the nearest other part ahead of it, within `LINK_SPACINGS` point
-  spacings and `LINK_MAX_DEG` of its direction.
+  spacings and `LINK_MAX_DEG` of its direction (a sparse slice only: closing
+  radius at least `LINK_MIN_RADIUS`).
 * slices mended from their neighbours (``mend_px``, `mend_between`, run by
   the pipeline once a whole stack is solid): where both neighbouring slices
   filled a region at least ``2 mend_px + 1`` px wide and a slice did not
@@ -565,7 +566,7 @@ def solidify(
     link_ends : bool
         Link the open ends of thin straight parts across gaps of up to
         `LINK_SPACINGS` point spacings (`link_line_ends`; a slice's walls
-        seen edge-on).
+        seen edge-on) when the closing radius is at least `LINK_MIN_RADIUS`.
     """
     mask = np.asarray(mask, dtype=bool)
     if not mask.any():
@@ -637,7 +638,7 @@ def solidify(
     h, w = radii.sub.shape
     solid = _embed(solid[pad : pad + h, pad : pad + w], box, mask.shape, sheet_px)
     solid = drop_small(solid, min_area_px)
-    if link_ends:
+    if link_ends and best >= LINK_MIN_RADIUS:
         sp = spacing if spacing is not None else point_spacing_px(mask)
         solid = link_line_ends(solid, LINK_SPACINGS * sp)
     solid = thicken_sheets(solid, sheet_px)
@@ -651,6 +652,10 @@ def solidify(
 
 #: `link_line_ends`: gaps up to this many point spacings (`point_spacing_px`) are linked
 LINK_SPACINGS = 3.0
+#: ... in a sparse slice only: one whose closing radius is at least this (px).  Where the
+#: dots are dense enough for a smaller closing, a gap it left is more often an opening
+#: than a gap in the sampling (10^5 bathtub points: F@0.5% 0.661 -> 0.656 linking them)
+LINK_MIN_RADIUS = 3
 LINK_MAX_DEG = 25.0  # the most a link may turn from the direction of the part it extends
 LINK_END_PX = 6.0  # a part's direction at an end: its pixels within this far (along it)
 LINK_ASPECT = 3.0  # a part is a line when its length spread is this many times its width's
@@ -681,22 +686,34 @@ def link_line_ends(solid: np.ndarray, gap: float) -> np.ndarray:
         return solid
     ij = np.argwhere(solid)
     comp = lab[ij[:, 0], ij[:, 1]]
-    order = np.argsort(comp, kind="stable")
-    bounds = np.searchsorted(comp[order], np.arange(1, n + 2))
+    # each part's second moments at once: the lines among them, by the eigenvalues
+    # of their 2 x 2 covariances (the spread along and across)
+    x, y = ij[:, 0].astype(np.float64), ij[:, 1].astype(np.float64)
+    cnt = np.bincount(comp, minlength=n + 1)[1:].astype(np.float64)
+    m = [
+        np.bincount(comp, weights=v, minlength=n + 1)[1:] / np.maximum(cnt, 1)
+        for v in (x, y, x * x, y * y, x * y)
+    ]
+    cxx, cyy, cxy = m[2] - m[0] ** 2, m[3] - m[1] ** 2, m[4] - m[0] * m[1]
+    # np.cov's normalisation (n - 1), which the 0.25 px^2 floor on the spread across is in
+    ddof = cnt / np.maximum(cnt - 1, 1)
+    cxx, cyy, cxy = cxx * ddof, cyy * ddof, cxy * ddof
+    half_tr = 0.5 * (cxx + cyy)
+    root = np.sqrt(np.maximum(0.25 * (cxx - cyy) ** 2 + cxy**2, 0.0))
+    lines = (cnt >= 3) & (half_tr + root >= LINK_ASPECT**2 * np.maximum(half_tr - root, 0.25))
+    if not lines.any():
+        return solid  # only blobs, curves and corners
     from scipy.spatial import cKDTree
 
+    order = np.argsort(comp, kind="stable")
+    bounds = np.searchsorted(comp[order], np.arange(1, n + 2))
     tree = None
     cos_max = math.cos(math.radians(LINK_MAX_DEG))
     segs = []
-    for c in range(n):
+    for c in np.flatnonzero(lines):
         p = ij[order[bounds[c] : bounds[c + 1]]].astype(np.float64)
-        if len(p) < 3:
-            continue
         mu = p.mean(axis=0)
-        evals, evecs = np.linalg.eigh(np.cov((p - mu).T))
-        if evals[1] < (LINK_ASPECT**2) * max(evals[0], 0.25):
-            continue  # not a line: a blob, a curve or a corner
-        d = evecs[:, 1]
+        d = np.linalg.eigh(np.cov((p - mu).T))[1][:, 1]
         t = (p - mu) @ d
         for end in (int(np.argmin(t)), int(np.argmax(t))):
             near = p[np.abs(t - t[end]) <= LINK_END_PX]
