@@ -21,8 +21,10 @@ points* (never against any ground truth):
 Candidates are compared on one coarse grid whatever the output grid:
 `select_grid`, the raster resolution ``R`` (the resolution the sheets were
 observed at), at least 64 and at most `SELECT_GRID` (128, the default
-raster's).  The three axis volumes and views are the same for every mode,
-so they are evaluated once (``evaluate_grid(parts=True)``) and combined per
+raster's); where ``hull`` wins there for a thin-walled model, once more on a
+grid as fine as the raster, up to `THIN_SELECT_GRID` (`recheck_grid`).  The
+three axis volumes and views are the same for every mode, so they are
+evaluated once (``evaluate_grid(parts=True)``) and combined per
 mode (`neusoga_warp.reference.consensus_from_parts`); each candidate is
 meshed on that grid and scored; only the winner is evaluated and meshed at
 the output grid (`neusoga_warp.pipeline.reconstruct`), so the choice costs
@@ -46,6 +48,8 @@ from .errors import NeusogaError
 #: candidate modes, in order of preference on a tie
 CANDIDATES = ("vote", "intersection", "hull")
 SELECT_GRID = 128
+#: the finest grid a thin-walled model's candidates are compared on again (`recheck_grid`)
+THIN_SELECT_GRID = 256
 #: points `score_points` keeps by default (stride beyond)
 MAX_SCORE_POINTS = 200_000
 #: surface samples per candidate mesh, and points (stride beyond) each is scored against
@@ -68,6 +72,29 @@ def describe(auto: dict) -> str:
 def select_grid(params) -> int:
     """G of the G^3 grid the candidates are compared on: ``clip(R, 64, SELECT_GRID)``."""
     return int(min(SELECT_GRID, max(64, int(params.raster))))
+
+
+def recheck_grid(model, chosen: str, grid: int) -> int | None:
+    """The finer grid to compare the candidates on again, or None.
+
+    ``hull`` winning on the coarse grid is right for a cloud too sparse for
+    the slices to close, and suspect for a thin-walled one: walls 3 px thick
+    on the raster (``sheet_px``) are 1.5 voxels on a 128^3 grid from R = 256,
+    where the slice modes' walls break up and score as if they had holes
+    (an open-top bin at 10^4 points: intersection's recall on the points
+    0.67, hull chosen, F@1% against the truth 0.848; compared on 256^3,
+    intersection wins, 0.989).  So a model whose slices are thin-walled
+    (``metadata["delta_auto"]["thin_share"]`` at least ``fit.THIN_SHARE[1]``)
+    and whose coarse winner is ``hull`` is compared again on
+    ``clip(R, grid, THIN_SELECT_GRID)``, when that is finer than ``grid``.
+    """
+    from .observe.fit import THIN_SHARE
+
+    thin = ((model.metadata or {}).get("delta_auto") or {}).get("thin_share", 0.0)
+    fine = int(min(THIN_SELECT_GRID, int(model.params.raster)))
+    if chosen != "hull" or thin < THIN_SHARE[1] or fine <= grid:
+        return None
+    return fine
 
 
 def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:

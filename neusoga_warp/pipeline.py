@@ -95,7 +95,7 @@ def resolve_consensus(
     """
     from dataclasses import replace
 
-    from .autoselect import CANDIDATES, choose_consensus, select_grid
+    from .autoselect import CANDIDATES, choose_consensus, recheck_grid, select_grid
     from .backends import get_backend
     from .reference import consensus_from_parts
 
@@ -145,6 +145,21 @@ def resolve_consensus(
             f"consensus auto: mesh + score ({sel.shape[0]}^3)",
             time.perf_counter() - t0 - sum(field_s),
         )
+    fine = recheck_grid(model, mode, sel.shape[0])
+    if fine is not None:  # hull won for a thin-walled model: once more on a finer grid
+        sel, coarse = GridSpec.cube(fine), scores
+        parts.clear()
+        field_s.clear()
+        t0 = time.perf_counter()
+        mode, scores, fields, meshes = choose_consensus(
+            model, points, evaluate, sel, mesh_kw=mesh_kw
+        )
+        scores["coarse"] = coarse
+        if timings is not None:
+            timings.add(
+                f"consensus auto: mesh + score ({fine}^3, thin walls)",
+                time.perf_counter() - t0 - sum(field_s),
+            )
     model.params = replace(model.params, consensus=mode)
     model.metadata["consensus_auto"] = {"chosen": mode, "candidates": list(CANDIDATES), **scores}
     return sel, fields[mode], meshes[mode]

@@ -248,3 +248,42 @@ def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
     )
     assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
     assert mode == chosen
+
+
+def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():
+    from neusoga_warp.autoselect import THIN_SELECT_GRID, recheck_grid
+    from neusoga_warp.observe.fit import THIN_SHARE
+
+    def model(thin, raster=256):
+        return SimpleNamespace(
+            params=Params(raster=raster), metadata={"delta_auto": {"thin_share": thin}}
+        )
+
+    thin = THIN_SHARE[1]
+    assert recheck_grid(model(thin), "hull", 128) == 256
+    assert recheck_grid(model(thin, raster=1024), "hull", 128) == THIN_SELECT_GRID
+    assert recheck_grid(model(thin), "vote", 128) is None  # only a hull win is suspect
+    assert recheck_grid(model(0.5 * thin), "hull", 128) is None  # not thin-walled
+    assert recheck_grid(model(thin, raster=128), "hull", 128) is None  # nothing finer
+    assert recheck_grid(SimpleNamespace(params=Params(), metadata={}), "hull", 128) is None
+
+
+@pytest.mark.slow
+def test_open_bin_is_not_closed_by_the_hull():
+    # an open-top box of single panels: on 128^3 the slice modes' 3 px walls break up
+    # and hull (which closes the top) wins; compared again on 256^3, a slice mode wins
+    import trimesh
+
+    from neusoga_warp.io import sample_mesh
+
+    b = trimesh.creation.box(extents=(1.0, 0.7, 0.5))
+    bin_ = trimesh.Trimesh(b.vertices, b.faces[b.face_normals[:, 2] < 0.9], process=False)
+    pts = sample_mesh(bin_, 10000, seed=0)
+    model = build_model(pts, workers=1)
+    auto = model.metadata["consensus_auto"]
+    assert auto["coarse"]["grid"] == [128, 128, 128]
+    coarse = {m: auto["coarse"][m]["fscore"] for m in CANDIDATES}
+    assert max(coarse, key=coarse.get) == "hull"
+    assert auto["grid"] == [256, 256, 256]
+    assert auto["chosen"] != "hull"
+    assert auto[auto["chosen"]]["fscore"] > auto["hull"]["fscore"] + 0.05
