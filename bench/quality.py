@@ -208,22 +208,18 @@ def run_ours(points, grid, params, backend):
     # outlier filter kept (as build_model makes it), on the coarse select_grid as
     # resolve_consensus makes it; the winner's mesh on this grid is the one above.
     # Its time: the coarse fields, meshes and scores, plus the winner's own meshing
-    from neusoga_warp.autoselect import choose_consensus, recheck_grid, select_grid
+    from neusoga_warp.autoselect import choose_with_second_look, select_grid
     from neusoga_warp.observe.outliers import outlier_mask
 
     t0 = time.perf_counter()
     p = model.params
     kept = points[~outlier_mask(points, k=p.outlier_k, ratio=p.outlier_ratio)]
-    gc = GridSpec.cube(select_grid(p))
-    mode, scores, _, _ = choose_consensus(
-        model, kept, lambda m: backend.evaluate_grid(model, gc, consensus=m), gc
+    _, mode, scores, _, _ = choose_with_second_look(
+        model,
+        kept,
+        lambda g, m: backend.evaluate_grid(model, g, consensus=m),
+        GridSpec.cube(select_grid(p)),
     )
-    fine = recheck_grid(model, mode, gc.shape[0])
-    if fine is not None:  # as resolve_consensus: hull won for a thin-walled model
-        gf = GridSpec.cube(fine)
-        mode, scores, _, _ = choose_consensus(
-            model, kept, lambda m: backend.evaluate_grid(model, gf, consensus=m), gf
-        )
     mesh, t_mode, err = out[mode]
     out["auto"] = (mesh, t_mode + time.perf_counter() - t0, err)
     model.metadata["consensus_auto"] = {"chosen": mode, **scores}

@@ -97,6 +97,27 @@ def recheck_grid(model, chosen: str, grid: int) -> int | None:
     return fine
 
 
+def choose_with_second_look(model, points, evaluate_on, grid, *, mesh_kw=None):
+    """`choose_consensus` on ``grid``, and once more where `recheck_grid` asks for it.
+
+    ``evaluate_on(grid, mode)`` returns the model's field on ``grid`` under
+    that mode.  Returns ``(grid, mode, scores, fields, meshes)`` of the last
+    comparison; after a second look ``scores["coarse"]`` holds the first's.
+    """
+    from .grid import GridSpec
+
+    def compare(g):
+        return choose_consensus(model, points, lambda m: evaluate_on(g, m), g, mesh_kw=mesh_kw)
+
+    mode, scores, fields, meshes = compare(grid)
+    fine = recheck_grid(model, mode, grid.shape[0])
+    if fine is not None:
+        coarse, grid = scores, GridSpec.cube(fine)
+        mode, scores, fields, meshes = compare(grid)
+        scores["coarse"] = coarse
+    return grid, mode, scores, fields, meshes
+
+
 def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
     """The cloud the candidates are scored against: every point, or an even stride
     through it down to ``max_points`` (deterministic)."""

@@ -95,7 +95,7 @@ def resolve_consensus(
     """
     from dataclasses import replace
 
-    from .autoselect import CANDIDATES, choose_consensus, recheck_grid, select_grid
+    from .autoselect import CANDIDATES, choose_with_second_look, select_grid
     from .backends import get_backend
     from .reference import consensus_from_parts
 
@@ -104,33 +104,35 @@ def resolve_consensus(
     be = get_backend(backend) if isinstance(backend, str) else backend
     sel = GridSpec.cube(select_grid(model.params))
     field_s = []
-    parts = {}
+    parts = {}  # NumPy's parts on one grid: {"grid": GridSpec, the parts ...}
 
-    def evaluate(mode):
+    def evaluate(grid, mode):
         t0 = time.perf_counter()
         if be.name == "numpy":
             # NumPy computes every part for any mode: evaluate them once, combine per mode
-            if not parts:
-                with Progress(sel.shape[0], "field (parts)", enabled=show_progress) as prog:
+            if parts.get("grid") != grid:
+                parts.clear()
+                with Progress(grid.shape[0], "field (parts)", enabled=show_progress) as prog:
                     parts.update(
                         be.evaluate_grid(
                             model,
-                            sel,
+                            grid,
                             parts=True,
                             consensus=mode,
                             max_memory=max_memory,
                             progress=prog,
                         )
                     )
+                parts["grid"] = grid
             f = consensus_from_parts(parts, mode, model.params.eps).astype(np.float32)
         else:  # a kernel evaluates one mode faster than NumPy combines the parts
-            with Progress(sel.shape[0], f"field ({mode})", enabled=show_progress) as prog:
+            with Progress(grid.shape[0], f"field ({mode})", enabled=show_progress) as prog:
                 f = be.evaluate_grid(
-                    model, sel, consensus=mode, max_memory=max_memory, progress=prog
+                    model, grid, consensus=mode, max_memory=max_memory, progress=prog
                 )
         field_s.append(time.perf_counter() - t0)
         if timings is not None:
-            timings.add(f"field {mode} ({be.label}, {sel.shape[0]}^3)", field_s[-1])
+            timings.add(f"field {mode} ({be.label}, {grid.shape[0]}^3)", field_s[-1])
         return f
 
     mesh_kw = {
@@ -139,27 +141,17 @@ def resolve_consensus(
         "max_memory": max_memory,
     }
     t0 = time.perf_counter()
-    mode, scores, fields, meshes = choose_consensus(model, points, evaluate, sel, mesh_kw=mesh_kw)
+    first = sel.shape[0]
+    sel, mode, scores, fields, meshes = choose_with_second_look(
+        model, points, evaluate, sel, mesh_kw=mesh_kw
+    )
     if timings is not None:
+        grids = f"{first}^3"
+        if "coarse" in scores:  # the second look (`autoselect.recheck_grid`)
+            grids += f", then {sel.shape[0]}^3 (thin walls)"
         timings.add(
-            f"consensus auto: mesh + score ({sel.shape[0]}^3)",
-            time.perf_counter() - t0 - sum(field_s),
+            f"consensus auto: mesh + score ({grids})", time.perf_counter() - t0 - sum(field_s)
         )
-    fine = recheck_grid(model, mode, sel.shape[0])
-    if fine is not None:  # hull won for a thin-walled model: once more on a finer grid
-        sel, coarse = GridSpec.cube(fine), scores
-        parts.clear()
-        field_s.clear()
-        t0 = time.perf_counter()
-        mode, scores, fields, meshes = choose_consensus(
-            model, points, evaluate, sel, mesh_kw=mesh_kw
-        )
-        scores["coarse"] = coarse
-        if timings is not None:
-            timings.add(
-                f"consensus auto: mesh + score ({fine}^3, thin walls)",
-                time.perf_counter() - t0 - sum(field_s),
-            )
     model.params = replace(model.params, consensus=mode)
     model.metadata["consensus_auto"] = {"chosen": mode, "candidates": list(CANDIDATES), **scores}
     return sel, fields[mode], meshes[mode]

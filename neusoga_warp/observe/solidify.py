@@ -712,15 +712,15 @@ def link_line_ends(solid: np.ndarray, gap: float) -> np.ndarray:
     segs = []
     for c in np.flatnonzero(lines):
         p = ij[order[bounds[c] : bounds[c + 1]]].astype(np.float64)
-        mu = p.mean(axis=0)
-        d = np.linalg.eigh(np.cov((p - mu).T))[1][:, 1]
-        t = (p - mu) @ d
+        d = _major_axis(cxx[c], cyy[c], cxy[c])  # from the moments above
+        t = (p - (m[0][c], m[1][c])) @ d
         for end in (int(np.argmin(t)), int(np.argmax(t))):
             near = p[np.abs(t - t[end]) <= LINK_END_PX]
             if len(near) < 2:
                 continue
-            _, vec = np.linalg.eigh(np.cov((near - near.mean(axis=0)).T))
-            o = vec[:, 1] * (1.0 if (vec[:, 1] @ d) * np.sign(t[end]) > 0 else -1.0)
+            q = np.cov(near.T)
+            a = _major_axis(q[0, 0], q[1, 1], q[0, 1])
+            o = a * (1.0 if (a @ d) * np.sign(t[end]) > 0 else -1.0)
             e = p[end]
             if tree is None:
                 tree = cKDTree(ij)
@@ -743,6 +743,12 @@ def link_line_ends(solid: np.ndarray, gap: float) -> np.ndarray:
         pts = np.rint(a + np.linspace(0.0, 1.0, steps)[:, None] * (b - a)).astype(np.int64)
         out[pts[:, 0], pts[:, 1]] = True
     return out
+
+
+def _major_axis(cxx: float, cyy: float, cxy: float) -> np.ndarray:
+    """The unit direction of largest spread of a 2 x 2 covariance (either sign)."""
+    theta = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)
+    return np.array([math.cos(theta), math.sin(theta)])
 
 
 def _grow(box: tuple[slice, slice], m: int, shape: tuple[int, int]) -> tuple[slice, slice]:
