@@ -31,10 +31,9 @@ the output grid (`neusoga_warp.pipeline.reconstruct`), so the choice costs
 about one eighth of a 256^3 meshing per candidate, not a full one.  Until
 issue 15 the candidates were meshed at ``2 R`` (256^3); on the dev set the
 coarse choice picks the same mode in all but the cases the README lists
-("Consensus choice"), each a near tie.  Candidates within `NEAR_F` of the
-best F are a near tie (with 30k surface samples an F is uncertain by
-~0.001): among them the F at half the tolerance decides, and its ties
-(`TIE_FINE`) go to the earlier candidate (`pick`).
+("Consensus choice"), each a near tie.  Candidates within `TIE_F` of the
+best F are a tie, and ties go to the earlier candidate: with 30k surface
+samples an F is uncertain by ~0.001, so a closer lead is noise.
 The chosen mode is written into the model's parameters, and the scores into
 ``metadata["consensus_auto"]``, so a saved model re-evaluates the same way
 at any resolution, without the points.
@@ -57,80 +56,17 @@ MAX_SCORE_POINTS = 200_000
 #: (issue 15: 100k and 200k before; bench/consensus_choice.py, README "Consensus choice")
 SCORE_SAMPLES = 30_000
 SCORE_POINTS = 30_000
-#: F-scores this close to the best are a tie at ``tol`` (the earliest candidate wins)
+#: F-scores this close to the best are a tie (the earliest candidate wins)
 TIE_F = 0.002
-#: candidates whose F is this close to the best are a near tie at ``tol``: among them the
-#: F at ``FINE_TOL * tol`` decides (`pick`)
-NEAR_F = 0.005
-#: the finer tolerance, as a fraction of ``tol``
-FINE_TOL = 0.5
-#: fine F-scores this close to the best of the near tie are a tie (the earliest wins):
-#: ~3 standard errors of a 30k-sample F there (F ~ 0.75 at half the tolerance)
-TIE_FINE = 0.01
 
 
 def describe(auto: dict) -> str:
     """One line for ``metadata["consensus_auto"]``: the choice and every candidate's F."""
-    fine = all("fscore_fine" in auto[m] for m in auto["candidates"])
-    if not fine:  # metadata written before the fine score
-        return (
-            f"consensus auto: {auto['chosen']} ("
-            + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
-            + f" against the points at {auto['tol']:.3g})"
-        )
     return (
         f"consensus auto: {auto['chosen']} ("
-        + ", ".join(
-            f"{m} F={auto[m]['fscore']:.3f}/{auto[m]['fscore_fine']:.3f}"
-            for m in auto["candidates"]
-        )
-        + f" against the points at {auto['tol']:.3g}/{FINE_TOL * auto['tol']:.3g})"
+        + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
+        + f" against the points at {auto['tol']:.3g})"
     )
-
-
-def thin_walled(model) -> bool:
-    """The model's slices are thin-walled: ``metadata["delta_auto"]["thin_share"]`` (the
-    share of their solid area in parts thinner than `fit.THIN_PX`) at least
-    ``fit.THIN_SHARE[1]``, where delta's thin-wall cap bottoms out."""
-    from .observe.fit import THIN_SHARE
-
-    thin = ((getattr(model, "metadata", None) or {}).get("delta_auto") or {}).get("thin_share")
-    return thin is not None and thin >= THIN_SHARE[1]
-
-
-def pick(scores: dict, candidates=CANDIDATES, *, thin_walled: bool = False) -> str:
-    """The chosen candidate: by F at ``tol``, and within a near tie there by F at the
-    finer tolerance.
-
-    The candidates within `NEAR_F` of the best F are a near tie: they cover
-    the points about equally at ``tol`` (a 30k-sample F near 0.99 is
-    uncertain by ~0.001), and what tells them apart is which one is *closer*
-    to the points, which the F at ``FINE_TOL * tol`` measures.  Of those, the
-    earliest within `TIE_FINE` of the best fine F wins (the order of
-    `CANDIDATES`: vote, the shape-preserving consensus, first).  On a thin
-    plate intersection's surface leads by 0.003 at 1% and is ragged at 0.5%
-    (against the truth F@0.5% 0.934 against vote's 0.988); under Gaussian
-    noise it is the other way round (plate_holes: intersection F@0.5% 0.877,
-    vote 0.779), and the fine F sees both.
-
-    ``thin_walled`` (`thin_walled`): where the F at ``tol`` alone picks
-    vote (the earliest within `TIE_F`), vote stays.  A thin wall's pores
-    (intersection keeps every axis's gaps in it) have points all around
-    their rims, so neither F sees them: chair_0001's intersection leads at
-    0.5% (0.751 against 0.668 on the points, 0.935 against 0.903 on the
-    truth) with its seat and back full of holes (normal consistency 0.899
-    -> 0.842).  Scores without ``fscore_fine`` (older metadata) use the F
-    at ``tol`` for both.
-    """
-    f = {m: scores[m]["fscore"] for m in candidates}
-    top = max(f.values())
-    first = next(m for m in candidates if f[m] >= top - TIE_F)
-    if thin_walled and first == "vote":
-        return first
-    near = [m for m in candidates if f[m] >= top - NEAR_F]
-    fine = {m: scores[m].get("fscore_fine", f[m]) for m in near}
-    top_fine = max(fine.values())
-    return next(m for m in near if fine[m] >= top_fine - TIE_FINE)
 
 
 def select_grid(params) -> int:
@@ -152,8 +88,11 @@ def recheck_grid(model, chosen: str, grid: int) -> int | None:
     and whose coarse winner is ``hull`` is compared again on
     ``clip(R, grid, THIN_SELECT_GRID)``, when that is finer than ``grid``.
     """
+    from .observe.fit import THIN_SHARE
+
+    thin = ((model.metadata or {}).get("delta_auto") or {}).get("thin_share", 0.0)
     fine = int(min(THIN_SELECT_GRID, int(model.params.raster)))
-    if chosen != "hull" or not thin_walled(model) or fine <= grid:
+    if chosen != "hull" or thin < THIN_SHARE[1] or fine <= grid:
         return None
     return fine
 
@@ -231,10 +170,8 @@ def fit_to_points(
     tree=None,
     max_points: int = SCORE_POINTS,
 ) -> dict:
-    """{"precision", "recall", "fscore", "fscore_fine"} of ``mesh`` against the cloud
-    ``points`` at ``tol`` (``fscore_fine``: at ``FINE_TOL * tol``, from the same
-    distances; `score_points` of the cloud; ``tree``: a cKDTree of those points,
-    to build it once)."""
+    """{"precision", "recall", "fscore"} of ``mesh`` against the cloud ``points`` at ``tol``
+    (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
     from scipy.spatial import cKDTree
 
     pts = score_points(points, max_points)
@@ -245,14 +182,10 @@ def fit_to_points(
         surf, workers=-1, distance_upper_bound=ub
     )
     d_ps, _ = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
-
-    def fscore(t):
-        p = float((d_sp <= t).mean())
-        r = float((d_ps <= t).mean())
-        return p, r, (2 * p * r / (p + r) if p + r > 0 else 0.0)
-
-    p, r, f = fscore(tol)
-    return {"precision": p, "recall": r, "fscore": f, "fscore_fine": fscore(FINE_TOL * tol)[2]}
+    p = float((d_sp <= tol).mean())
+    r = float((d_ps <= tol).mean())
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return {"precision": p, "recall": r, "fscore": f}
 
 
 def score_tolerance(
@@ -325,7 +258,7 @@ def choose_consensus(
         if mesh is not None and len(mesh.faces) == 0:
             mesh = None
         if mesh is None:
-            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}
+            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
         score = fit_to_points(mesh, points, tol, tree=tree, samples=samples, max_points=max_points)
         return mesh, score
 
@@ -344,7 +277,8 @@ def choose_consensus(
         done = {mode: jobs[mode].result() for mode in candidates}
     meshes = {mode: done[mode][0] for mode in candidates}
     scores = {mode: done[mode][1] for mode in candidates}
-    best = pick(scores, candidates, thin_walled=thin_walled(model))
+    top = max(scores[m]["fscore"] for m in candidates)
+    best = next(m for m in candidates if scores[m]["fscore"] >= top - TIE_F)
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
 
 

@@ -10,9 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import trimesh
 
-from neusoga_warp import autoselect
 from neusoga_warp.autoselect import (
     CANDIDATES,
     choose_consensus,
@@ -133,8 +131,7 @@ def test_candidate_without_surface_scores_zero_and_ties_go_first():
 
     mode, scores, _, meshes = choose_consensus(UNIT, pts, empty_intersection, grid)
     assert mode == "vote" and meshes["intersection"] is None and meshes["hull"] is None
-    zero = {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}
-    assert scores["intersection"] == zero
+    assert scores["intersection"] == {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
     # identical fields: the tie goes to the first candidate
     mode, scores, _, _ = choose_consensus(UNIT, pts, lambda m: ball_field(grid, 0.5), grid)
     assert mode == CANDIDATES[0] == "vote"
@@ -157,8 +154,7 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     assert model.params.consensus == auto["chosen"] in CANDIDATES
     assert auto["candidates"] == list(CANDIDATES) and auto["grid"] == [64, 64, 64]
     best = max(auto[m]["fscore"] for m in CANDIDATES)
-    assert best > 0.95 and auto[auto["chosen"]]["fscore"] >= best - autoselect.NEAR_F
-    assert all(0.0 <= auto[m]["fscore_fine"] <= auto[m]["fscore"] + 0.05 for m in CANDIDATES)
+    assert auto[auto["chosen"]]["fscore"] == best > 0.95
     # 1% of the cloud's diagonal (4 sqrt(3)), or 2.5 spacings of these 6000 points
     # on area 16 pi (median nearest neighbour ~0.045): the larger, ~0.11
     assert auto["tol"] >= 0.04 * np.sqrt(3) * 0.99
@@ -227,19 +223,15 @@ def test_scoring_a_stride_widens_the_tolerance_with_it():
 @pytest.mark.parametrize(
     ("fs", "chosen"),
     [
-        # (F, F at half the tolerance) of vote, intersection, hull
-        (((0.950, 0.77), (0.9545, 0.77), (0.90, 0.50)), "vote"),  # a near tie, equal finer
-        (((0.950, 0.77), (0.9555, 0.70), (0.90, 0.50)), "intersection"),  # a lead past NEAR_F
-        (((0.950, 0.70), (0.9545, 0.76), (0.90, 0.90)), "intersection"),  # closer, finer
-        (((0.9545, 0.75), (0.950, 0.80), (0.90, 0.90)), "intersection"),  # hull is not near
-        (((0.950, 0.765), (0.952, 0.77), (0.951, 0.775)), "vote"),  # within TIE_FINE finer
-        (((0.90, 0.60), (0.952, 0.70), (0.951, 0.775)), "hull"),  # vote is not near
+        ((0.950, 0.9515, 0.9), "vote"),  # a lead under TIE_F is noise: the earlier wins
+        ((0.950, 0.9525, 0.9), "intersection"),  # over it: the better wins
+        ((0.90, 0.9515, 0.953), "intersection"),  # the earliest within TIE_F of the best
     ],
 )
-def test_near_ties_are_decided_at_the_finer_tolerance(fs, chosen, monkeypatch):
+def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
     from neusoga_warp import autoselect
 
-    assert (autoselect.NEAR_F, autoselect.FINE_TOL, autoselect.TIE_FINE) == (0.005, 0.5, 0.01)
+    assert autoselect.TIE_F == 0.002
     # each candidate gets its own ball; the mocked score reads which one it was
     # handed (candidates are scored in threads, in no fixed order)
     radius = dict(zip(CANDIDATES, (0.5, 0.4, 0.3), strict=True))
@@ -247,62 +239,15 @@ def test_near_ties_are_decided_at_the_finer_tolerance(fs, chosen, monkeypatch):
     def score(mesh, *a, **k):
         r = float(np.linalg.norm(mesh.vertices, axis=1).mean())
         mode = min(CANDIDATES, key=lambda m: abs(radius[m] - r))
-        f, fine = fs[CANDIDATES.index(mode)]
-        return {"precision": 1, "recall": 1, "fscore": f, "fscore_fine": fine}
+        return {"precision": 1, "recall": 1, "fscore": fs[CANDIDATES.index(mode)]}
 
     monkeypatch.setattr(autoselect, "fit_to_points", score)
     grid = GridSpec.cube(24)
     mode, scores, _, _ = choose_consensus(
         UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, radius[m]), grid
     )
-    assert [(scores[m]["fscore"], scores[m]["fscore_fine"]) for m in CANDIDATES] == list(fs)
+    assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
     assert mode == chosen
-    # the rule alone, and on scores written before the finer F (the F at tol for both)
-    assert autoselect.pick(scores) == chosen
-    old = {m: {"fscore": f} for m, (f, _) in zip(CANDIDATES, fs, strict=True)}
-    top = max(f for f, _ in fs)
-    assert autoselect.pick(old) == next(
-        m for m, (f, _) in zip(CANDIDATES, fs, strict=True) if f >= top - autoselect.NEAR_F
-    )
-
-
-def test_pick_on_measured_scores():
-    """`pick` on the scores the choice measured (10^4 points, 128^3; F, F at half the
-    tolerance, of vote / intersection / hull) where the finer F decides."""
-    from neusoga_warp.autoselect import pick, thin_walled
-
-    def sc(*fs):
-        return {
-            m: {"fscore": f, "fscore_fine": g} for m, (f, g) in zip(CANDIDATES, fs, strict=True)
-        }
-
-    # a thin disk (thin-walled): intersection leads by 0.003 at 1%, vote is closer
-    disk = sc((0.9943, 0.7697), (0.9976, 0.7367), (0.9936, 0.7792))
-    assert pick(disk, thin_walled=True) == pick(disk) == "vote"
-    # plate_holes with Gaussian noise (thick): intersection is closer by 0.035
-    plate = sc((0.9982, 0.8280), (0.9996, 0.8631), (0.9128, 0.2824))
-    assert pick(plate) == "intersection"
-    # chair_0001 (thin-walled): the 1% F alone picks vote, and vote stays
-    chair = sc((0.9922, 0.6677), (0.9918, 0.7510), (0.5015, 0.3265))
-    assert pick(chair) == "intersection" and pick(chair, thin_walled=True) == "vote"
-    # the bathtub: intersection by 0.055 at 1%, whatever the finer F
-    tub = sc((0.9072, 0.9), (0.9624, 0.6670), (0.6118, 0.4620))
-    assert pick(tub) == pick(tub, thin_walled=True) == "intersection"
-    meta = SimpleNamespace(metadata={"delta_auto": {"thin_share": 0.407}})
-    assert thin_walled(meta) and not thin_walled(SimpleNamespace(metadata={}))
-
-
-def test_fine_score_is_the_f_at_half_the_tolerance():
-    """``fscore_fine`` is the F at ``FINE_TOL * tol`` from the same distances: a surface
-    off the points by 0.7 tol scores 1 at tol and 0 at half of it."""
-    from neusoga_warp.autoselect import fit_to_points
-
-    pts = sphere_points(3000, 0.5, seed=1)  # spacing ~0.03: every sample within tol / 2
-    tol = 0.08
-    on = fit_to_points(trimesh.creation.icosphere(4, 0.5), pts, tol, samples=4000)
-    off = fit_to_points(trimesh.creation.icosphere(4, 0.5 + 0.7 * tol), pts, tol, samples=4000)
-    assert on["fscore_fine"] > 0.97 and off["fscore"] > 0.97
-    assert off["fscore_fine"] < 0.05
 
 
 def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():
