@@ -37,13 +37,22 @@ def generated():
     }
 
 
-def main(argv=None) -> int:
+def out_dir(argv, script: str) -> Path | None:
+    """The one argument OUT_DIR of a shape-writing script, created; None (usage printed)
+    when it is not given exactly once."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python bench/heldout_shapes.py OUT_DIR", file=sys.stderr)
-        return 2
+        print(f"usage: python bench/{script} OUT_DIR", file=sys.stderr)
+        return None
     out = Path(argv[0])
     out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def main(argv=None) -> int:
+    out = out_dir(argv, "heldout_shapes.py")
+    if out is None:
+        return 2
     for name, mesh in generated().items():
         assert mesh.is_watertight, name
         mesh.export(out / f"{name}.stl")

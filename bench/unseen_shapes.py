@@ -9,14 +9,14 @@ tube.  Then::
     python bench/quality.py --data OUT_DIR --points 10000 --noise clean --grid 256 \\
         --peers none --no-gallery --out /tmp/unseen_quality
 
-None of them was used to choose a default before the finer tie-break
-(`neusoga_warp.autoselect.pick`), which the thin disk and plate motivated.
+None of them was used to choose a default.  On the thin disk and the tilted
+plate ``auto`` picks intersection where vote is closer to the truth (README
+design notes, "Near ties decided at half the tolerance: tried and reverted").
+The prisms are built by hand (``trimesh.creation.extrude_polygon`` needs
+shapely, which no extra installs).
 """
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -108,12 +108,11 @@ def shapes() -> dict:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 1:
-        print("usage: python bench/unseen_shapes.py OUT_DIR", file=sys.stderr)
+    from heldout_shapes import out_dir
+
+    folder = out_dir(argv, "unseen_shapes.py")
+    if folder is None:
         return 2
-    folder = Path(argv[0])
-    folder.mkdir(parents=True, exist_ok=True)
     for name, mesh in shapes().items():
         mesh.export(folder / f"{name}.ply")
         print(f"{name}: {len(mesh.faces)} faces, watertight={mesh.is_watertight}")

@@ -78,14 +78,14 @@ LOCAL_PROBES = 16  # spacing probes whose median nearest-neighbour distance is t
 LOCAL_MARGIN = 1.5
 SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
 #: most points a slice's fit reads, per pixel of the raster's side R (an even subsample of
-#: its band beyond: 3,072 at the default R = 128).  Denser is worse, not better: the
+#: its band beyond: 6,144 at the default R = 256).  Denser is worse, not better: the
 #: NEIGHBOURS nearest points of a ring sample then all lie on the near edge of the
 #: band instead of across it, and the line in w no longer reads the section at the
 #: slice (10^6 bunny points: F@0.5% 0.932 with every point, 0.976 with this cap;
 #: README design notes, "The fit's point cap").  A cloud of ~10^5 points or fewer
 #: is below it in every slice
 SLAB_POINTS_PER_R = 24
-VIEW_POINTS_PER_R = 240  # ... and a view's (30,720 at R = 128)
+VIEW_POINTS_PER_R = 240  # ... and a view's (61,440 at R = 256)
 
 
 def fit_cap(R: int, view: bool = False) -> int:
