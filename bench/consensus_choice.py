@@ -119,17 +119,22 @@ def main() -> None:
 
 
 def _pick(scores: dict, tie: float) -> str:
-    """The earliest candidate within ``tie`` of the best F (autoselect's rule)."""
+    """The earliest candidate within ``tie`` of the best F (autoselect's rule at issue 15)."""
     from neusoga_warp.autoselect import CANDIDATES
 
     top = max(scores[m] for m in CANDIDATES)
     return next(m for m in CANDIDATES if scores[m] >= top - tie)
 
 
+#: autoselect's tie margin when this comparison was made (issue 15); the choice has since
+#: decided near ties at half the tolerance (`neusoga_warp.autoselect.pick`), which these
+#: stored scores (F at the tolerance only) cannot replay
+TIE_F = 0.002
+
+
 def summary(rows) -> str:
     """Agreement with ``full`` (as it chose: no tie margin) of every variant, with no tie
     margin and with `TIE_F` applied to the variant's own scores."""
-    from neusoga_warp.autoselect import TIE_F
 
     lines = ["| variant | tie margin | same choice | F given up where different | CPU s (median) |"]
     lines.append("| --- | --- | --- | --- | --- |")

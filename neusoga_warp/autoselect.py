@@ -31,9 +31,11 @@ the output grid (`neusoga_warp.pipeline.reconstruct`), so the choice costs
 about one eighth of a 256^3 meshing per candidate, not a full one.  Until
 issue 15 the candidates were meshed at ``2 R`` (256^3); on the dev set the
 coarse choice picks the same mode in all but the cases the README lists
-("Consensus choice"), each a near tie.  Candidates within `TIE_F` of the
-best F are a tie, and ties go to the earlier candidate: with 30k surface
-samples an F is uncertain by ~0.001, so a closer lead is noise.
+("Consensus choice"), each a near tie.  Candidates within `NEAR_F` of the
+best F are a near tie (with 30k surface samples an F is uncertain by
+~0.001): among them the F at half the tolerance decides, with distances
+measured to the points' local planes (`fit_to_points`), and its ties
+(`TIE_FINE`) go to the earlier candidate (`pick`).
 The chosen mode is written into the model's parameters, and the scores into
 ``metadata["consensus_auto"]``, so a saved model re-evaluates the same way
 at any resolution, without the points.
@@ -56,17 +58,83 @@ MAX_SCORE_POINTS = 200_000
 #: (issue 15: 100k and 200k before; bench/consensus_choice.py, README "Consensus choice")
 SCORE_SAMPLES = 30_000
 SCORE_POINTS = 30_000
-#: F-scores this close to the best are a tie (the earliest candidate wins)
+#: F-scores this close to the best are a tie at ``tol`` (the earliest candidate wins)
 TIE_F = 0.002
+#: candidates whose F is this close to the best are a near tie at ``tol``: among them the
+#: F at ``FINE_TOL * tol`` decides (`pick`)
+NEAR_F = 0.005
+#: the finer tolerance, as a fraction of ``tol``
+FINE_TOL = 0.5
+#: fine F-scores this close to the best of the near tie are a tie (the earliest wins):
+#: ~3 standard errors of a 30k-sample F there (F ~ 0.98 at half the tolerance)
+TIE_FINE = 0.005
+#: neighbours of a point whose principal axes give its local plane (`point_normals`)
+NORMAL_K = 12
 
 
 def describe(auto: dict) -> str:
     """One line for ``metadata["consensus_auto"]``: the choice and every candidate's F."""
+    fine = all("fscore_fine" in auto[m] for m in auto["candidates"])
+    if not fine:  # metadata written before the fine score
+        return (
+            f"consensus auto: {auto['chosen']} ("
+            + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
+            + f" against the points at {auto['tol']:.3g})"
+        )
     return (
         f"consensus auto: {auto['chosen']} ("
-        + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
-        + f" against the points at {auto['tol']:.3g})"
+        + ", ".join(
+            f"{m} F={auto[m]['fscore']:.3f}/{auto[m]['fscore_fine']:.3f}"
+            for m in auto["candidates"]
+        )
+        + f" against the points at {auto['tol']:.3g}/{FINE_TOL * auto['tol']:.3g})"
     )
+
+
+def thin_walled(model) -> bool:
+    """The model's slices are thin-walled: ``metadata["delta_auto"]["thin_share"]`` (the
+    share of their solid area in parts thinner than `fit.THIN_PX`) at least
+    ``fit.THIN_SHARE[1]``, where delta's thin-wall cap bottoms out."""
+    from .observe.fit import THIN_SHARE
+
+    thin = ((getattr(model, "metadata", None) or {}).get("delta_auto") or {}).get("thin_share")
+    return thin is not None and thin >= THIN_SHARE[1]
+
+
+def pick(scores: dict, candidates=CANDIDATES, *, thin_walled: bool = False) -> str:
+    """The chosen candidate: by F at ``tol``, and within a near tie there by F at the
+    finer tolerance.
+
+    The candidates within `NEAR_F` of the best F are a near tie: they cover
+    the points about equally at ``tol`` (a 30k-sample F near 0.99 is
+    uncertain by ~0.001), and what tells them apart is which one is *closer*
+    to the points, which the F at ``FINE_TOL * tol`` measures, with the
+    distances to the points' local planes (``fscore_fine``, `fit_to_points`).
+    Of those, the earliest within `TIE_FINE` of the best fine F wins (the
+    order of `CANDIDATES`: vote, the shape-preserving consensus, first).  On
+    a thin plate intersection's surface leads by 0.003 at 1% and is ragged
+    at 0.5% (against the truth F@0.5% 0.934 against vote's 0.988); under
+    Gaussian noise it is the other way round (plate_holes: intersection
+    F@0.5% 0.877, vote 0.779), and the fine F sees both.
+
+    ``thin_walled`` (`thin_walled`): where the F at ``tol`` alone picks
+    vote (the earliest within `TIE_F`), vote stays.  A thin wall's pores
+    (intersection keeps every axis's gaps in it) have points all around
+    their rims, so neither F sees them: chair_0001's intersection leads at
+    0.5% (0.751 against 0.668 on the points, 0.935 against 0.903 on the
+    truth) with its seat and back full of holes (normal consistency 0.899
+    -> 0.842).  Scores without ``fscore_fine`` (older metadata) use the F
+    at ``tol`` for both.
+    """
+    f = {m: scores[m]["fscore"] for m in candidates}
+    top = max(f.values())
+    first = next(m for m in candidates if f[m] >= top - TIE_F)
+    if thin_walled and first == "vote":
+        return first
+    near = [m for m in candidates if f[m] >= top - NEAR_F]
+    fine = {m: scores[m].get("fscore_fine", f[m]) for m in near}
+    top_fine = max(fine.values())
+    return next(m for m in near if fine[m] >= top_fine - TIE_FINE)
 
 
 def select_grid(params) -> int:
@@ -88,11 +156,8 @@ def recheck_grid(model, chosen: str, grid: int) -> int | None:
     and whose coarse winner is ``hull`` is compared again on
     ``clip(R, grid, THIN_SELECT_GRID)``, when that is finer than ``grid``.
     """
-    from .observe.fit import THIN_SHARE
-
-    thin = ((model.metadata or {}).get("delta_auto") or {}).get("thin_share", 0.0)
     fine = int(min(THIN_SELECT_GRID, int(model.params.raster)))
-    if chosen != "hull" or thin < THIN_SHARE[1] or fine <= grid:
+    if chosen != "hull" or not thin_walled(model) or fine <= grid:
         return None
     return fine
 
@@ -127,20 +192,24 @@ def score_points(points, max_points: int = MAX_SCORE_POINTS) -> np.ndarray:
     return pts
 
 
-def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
+def surface_samples(mesh, count: int, seed: int = 0, *, normals: bool = False):
     """``trimesh.sample.sample_surface(mesh, count, seed=seed)[0]``, bit for bit, without
     trimesh's cached per-face arrays (cross products of every face computed once, no
     hashing of the mesh, edge vectors only of the faces drawn): a quarter of its time.
     Coordinates are kept axis by axis, as rows of ``(3, n)`` arrays: the same products
-    and sums as trimesh's ``(n, 3)`` arithmetic, in the same order, on contiguous rows."""
+    and sums as trimesh's ``(n, 3)`` arithmetic, in the same order, on contiguous rows.
+
+    ``normals``: also the unit normal of each sample's face, ``(count, 3)``
+    (``(samples, normals)`` is returned; a degenerate face's normal is 0)."""
     vt = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64).T)
     ft = np.ascontiguousarray(np.asarray(mesh.faces).T)
     o = vt.take(ft[0], axis=1)
     b, c = vt.take(ft[1], axis=1) - o, vt.take(ft[2], axis=1) - o
     # |b x c|^2: np.cross's arithmetic, summed in ``(cross**2).sum(axis=1)``'s order
-    area = np.square(b[1] * c[2] - b[2] * c[1])
-    area += np.square(b[2] * c[0] - b[0] * c[2])
-    area += np.square(b[0] * c[1] - b[1] * c[0])
+    cross = (b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0])
+    area = np.square(cross[0])
+    area += np.square(cross[1])
+    area += np.square(cross[2])
     weight_cum = np.cumsum(np.sqrt(area) / 2.0)
     random = np.random.default_rng(seed).random
     draw = random(count) * weight_cum[-1]
@@ -157,7 +226,28 @@ def surface_samples(mesh, count: int, seed: int = 0) -> np.ndarray:
         out[:, k] = (vt[k].take(ft[1].take(face)) - fo[k]) * lengths[:, 0]
         out[:, k] += (vt[k].take(ft[2].take(face)) - fo[k]) * lengths[:, 1]
         out[:, k] += fo[k]
-    return out
+    if not normals:
+        return out
+    norm = np.sqrt(area.take(face))
+    unit = np.stack([cr.take(face) for cr in cross], axis=1)
+    unit /= np.where(norm > 0.0, norm, 1.0)[:, None]
+    return out, unit
+
+
+def point_normals(points: np.ndarray, tree=None, k: int = NORMAL_K) -> np.ndarray:
+    """Unit normals (unoriented) of the local planes of ``points`` (n, 3): the least
+    principal axis of each point's ``k`` nearest neighbours (itself included)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64)
+    k = min(k, len(pts))
+    if k < 3:
+        return np.zeros_like(pts)
+    _, j = (cKDTree(pts) if tree is None else tree).query(pts, k=k, workers=-1)
+    nb = pts[j]
+    nb -= nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    return np.linalg.eigh(cov)[1][:, :, 0]
 
 
 def fit_to_points(
@@ -169,23 +259,52 @@ def fit_to_points(
     seed: int = 0,
     tree=None,
     max_points: int = SCORE_POINTS,
+    normals: np.ndarray | None = None,
 ) -> dict:
-    """{"precision", "recall", "fscore"} of ``mesh`` against the cloud ``points`` at ``tol``
-    (`score_points` of it; ``tree``: a cKDTree of those points, to build it once)."""
+    """{"precision", "recall", "fscore", "fscore_fine"} of ``mesh`` against the cloud
+    ``points`` at ``tol`` (`score_points` of the cloud; ``tree``: a cKDTree of those
+    points, to build it once).
+
+    ``fscore_fine``: the F at ``FINE_TOL * tol`` of the distances to the local
+    planes: a surface sample's to the plane of its nearest point (``normals``,
+    `point_normals` of the scored points, made here when not given), a
+    point's to the face of its nearest surface sample; where that nearest
+    one is farther than ``tol``, the distance itself.  A surface between
+    the points of an evenly sampled cloud is half a spacing from the nearest
+    of them however well it fits, which at half the tolerance is most of the
+    F (a clean 10k-point bunny: 0.76 point to point, 0.98 point to plane); the
+    planes measure how close it lies to the surface the points sample.
+    """
     from scipy.spatial import cKDTree
 
     pts = score_points(points, max_points)
-    surf = surface_samples(mesh, samples, seed=seed)
+    if tree is None:
+        tree = cKDTree(pts)
+    if normals is None:
+        normals = point_normals(pts, tree)
+    surf, snrm = surface_samples(mesh, samples, seed=seed, normals=True)
     # only d <= tol matters: searches stop beyond it (a miss comes back as inf)
     ub = float(np.nextafter(tol, np.inf))
-    d_sp, _ = (cKDTree(pts) if tree is None else tree).query(
-        surf, workers=-1, distance_upper_bound=ub
-    )
-    d_ps, _ = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
-    p = float((d_sp <= tol).mean())
-    r = float((d_ps <= tol).mean())
-    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
-    return {"precision": p, "recall": r, "fscore": f}
+    d_sp, i_sp = tree.query(surf, workers=-1, distance_upper_bound=ub)
+    d_ps, i_ps = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
+
+    def fscore(a, b, t):
+        p = float((a <= t).mean())
+        r = float((b <= t).mean())
+        return p, r, (2 * p * r / (p + r) if p + r > 0 else 0.0)
+
+    def planar(d, i, x, y, n):  # |(x - y[i]) . n[i]| where the nearest y is within tol
+        ok = np.isfinite(d)
+        out = d.copy()
+        j = i[ok]
+        out[ok] = np.abs(np.einsum("ij,ij->i", x[ok] - y[j], n[j]))
+        return out
+
+    p, r, f = fscore(d_sp, d_ps, tol)
+    fine = fscore(
+        planar(d_sp, i_sp, surf, pts, normals), planar(d_ps, i_ps, pts, surf, snrm), FINE_TOL * tol
+    )[2]
+    return {"precision": p, "recall": r, "fscore": f, "fscore_fine": fine}
 
 
 def score_tolerance(
@@ -246,6 +365,7 @@ def choose_consensus(
     points = score_points(points, max_points)
     tree = cKDTree(points)  # shared by the tolerance and every candidate's score
     tol = score_tolerance(model, points, tol_frac, tree=tree)
+    normals = point_normals(points, tree)  # the points' local planes, for every candidate
     kw = dict(mesh_kw or {})
 
     def mesh_and_score(field):
@@ -258,8 +378,10 @@ def choose_consensus(
         if mesh is not None and len(mesh.faces) == 0:
             mesh = None
         if mesh is None:
-            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
-        score = fit_to_points(mesh, points, tol, tree=tree, samples=samples, max_points=max_points)
+            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}
+        score = fit_to_points(
+            mesh, points, tol, tree=tree, samples=samples, max_points=max_points, normals=normals
+        )
         return mesh, score
 
     # each candidate is meshed and scored in a thread while the next one's field is
@@ -277,8 +399,7 @@ def choose_consensus(
         done = {mode: jobs[mode].result() for mode in candidates}
     meshes = {mode: done[mode][0] for mode in candidates}
     scores = {mode: done[mode][1] for mode in candidates}
-    top = max(scores[m]["fscore"] for m in candidates)
-    best = next(m for m in candidates if scores[m]["fscore"] >= top - TIE_F)
+    best = pick(scores, candidates, thin_walled=thin_walled(model))
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
 
 

@@ -10,7 +10,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import trimesh
 
+from neusoga_warp import autoselect
 from neusoga_warp.autoselect import (
     CANDIDATES,
     choose_consensus,
@@ -87,6 +89,49 @@ def test_surface_samples_are_trimeshs():
         for seed in (0, 3):
             want = trimesh.sample.sample_surface(mesh, 5000 + k, seed=seed)[0]
             np.testing.assert_array_equal(surface_samples(mesh, 5000 + k, seed=seed), want)
+        # with the unit normals of the faces drawn: trimesh's face normals of its faces
+        got, nrm = surface_samples(mesh, 5000 + k, seed=0, normals=True)
+        want, face = trimesh.sample.sample_surface(mesh, 5000 + k, seed=0)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_allclose(nrm, mesh.face_normals[face], rtol=0, atol=1e-12)
+
+
+def test_point_normals_are_the_local_planes():
+    from neusoga_warp.autoselect import point_normals
+
+    pts = sphere_points(4000, 0.5, seed=2)
+    n = point_normals(pts)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    # the radial direction, up to sign: 12 neighbours span ~0.05 of a 0.5 sphere
+    cos = np.abs((n * pts).sum(axis=1)) / np.linalg.norm(pts, axis=1)
+    assert np.median(cos) > 0.999 and cos.min() > 0.99
+
+
+def test_fine_score_measures_to_the_planes_not_the_points():
+    """A surface exactly on a sparse cloud's surface is half a spacing from the nearest
+    point between the points: point to point it fails half the tolerance where that is
+    below the spacing; point to plane it scores ~1, and a surface offset by 0.7 ``tol``
+    still scores 0."""
+    import trimesh
+
+    from neusoga_warp.autoselect import fit_to_points
+
+    # a 1 x 1 square sampled on a 0.05 lattice: every point of it within tol = 0.04 of
+    # one, but only half of it within tol / 2 (pi 0.02^2 / 0.05^2)
+    g = np.arange(0.025, 1.0, 0.05)
+    pts = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    pts = np.c_[pts, np.zeros(len(pts))]
+    sq = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
+    tol = 0.04
+    on = fit_to_points(sq, pts, tol, samples=20000)
+    d, _ = (
+        __import__("scipy.spatial").spatial.cKDTree(pts).query(surface_samples(sq, 20000, seed=0))
+    )
+    assert 0.45 < (d <= 0.5 * tol).mean() < 0.55  # point to point: half miss tol / 2
+    assert on["fscore"] > 0.999
+    assert on["fscore_fine"] > 0.999
+    up = trimesh.Trimesh(sq.vertices + np.array([0.0, 0.0, 0.7 * tol]), sq.faces)
+    assert fit_to_points(up, pts, tol, samples=20000)["fscore_fine"] == 0.0
 
 
 def test_fit_to_points_counts_a_point_exactly_at_tol():
@@ -131,7 +176,8 @@ def test_candidate_without_surface_scores_zero_and_ties_go_first():
 
     mode, scores, _, meshes = choose_consensus(UNIT, pts, empty_intersection, grid)
     assert mode == "vote" and meshes["intersection"] is None and meshes["hull"] is None
-    assert scores["intersection"] == {"precision": 0.0, "recall": 0.0, "fscore": 0.0}
+    zero = {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}
+    assert scores["intersection"] == zero
     # identical fields: the tie goes to the first candidate
     mode, scores, _, _ = choose_consensus(UNIT, pts, lambda m: ball_field(grid, 0.5), grid)
     assert mode == CANDIDATES[0] == "vote"
@@ -154,7 +200,8 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     assert model.params.consensus == auto["chosen"] in CANDIDATES
     assert auto["candidates"] == list(CANDIDATES) and auto["grid"] == [64, 64, 64]
     best = max(auto[m]["fscore"] for m in CANDIDATES)
-    assert auto[auto["chosen"]]["fscore"] == best > 0.95
+    assert best > 0.95 and auto[auto["chosen"]]["fscore"] >= best - autoselect.NEAR_F
+    assert all(0.0 <= auto[m]["fscore_fine"] <= auto[m]["fscore"] + 0.05 for m in CANDIDATES)
     # 1% of the cloud's diagonal (4 sqrt(3)), or 2.5 spacings of these 6000 points
     # on area 16 pi (median nearest neighbour ~0.045): the larger, ~0.11
     assert auto["tol"] >= 0.04 * np.sqrt(3) * 0.99
@@ -223,15 +270,20 @@ def test_scoring_a_stride_widens_the_tolerance_with_it():
 @pytest.mark.parametrize(
     ("fs", "chosen"),
     [
-        ((0.950, 0.9515, 0.9), "vote"),  # a lead under TIE_F is noise: the earlier wins
-        ((0.950, 0.9525, 0.9), "intersection"),  # over it: the better wins
-        ((0.90, 0.9515, 0.953), "intersection"),  # the earliest within TIE_F of the best
+        # (F, F at half the tolerance) of vote, intersection, hull
+        (((0.950, 0.97), (0.9545, 0.97), (0.90, 0.50)), "vote"),  # a near tie, equal finer
+        (((0.950, 0.97), (0.9555, 0.90), (0.90, 0.50)), "intersection"),  # a lead past NEAR_F
+        (((0.950, 0.90), (0.9545, 0.96), (0.90, 0.99)), "intersection"),  # closer, finer
+        (((0.9545, 0.95), (0.950, 0.98), (0.90, 0.99)), "intersection"),  # hull is not near
+        (((0.950, 0.971), (0.952, 0.973), (0.951, 0.975)), "vote"),  # within TIE_FINE finer
+        (((0.950, 0.969), (0.952, 0.973), (0.951, 0.975)), "intersection"),  # vote is not
+        (((0.90, 0.90), (0.952, 0.96), (0.951, 0.975)), "hull"),  # vote is not near
     ],
 )
-def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
+def test_near_ties_are_decided_at_the_finer_tolerance(fs, chosen, monkeypatch):
     from neusoga_warp import autoselect
 
-    assert autoselect.TIE_F == 0.002
+    assert (autoselect.NEAR_F, autoselect.FINE_TOL, autoselect.TIE_FINE) == (0.005, 0.5, 0.005)
     # each candidate gets its own ball; the mocked score reads which one it was
     # handed (candidates are scored in threads, in no fixed order)
     radius = dict(zip(CANDIDATES, (0.5, 0.4, 0.3), strict=True))
@@ -239,15 +291,64 @@ def test_near_ties_go_to_the_earlier_candidate(fs, chosen, monkeypatch):
     def score(mesh, *a, **k):
         r = float(np.linalg.norm(mesh.vertices, axis=1).mean())
         mode = min(CANDIDATES, key=lambda m: abs(radius[m] - r))
-        return {"precision": 1, "recall": 1, "fscore": fs[CANDIDATES.index(mode)]}
+        f, fine = fs[CANDIDATES.index(mode)]
+        return {"precision": 1, "recall": 1, "fscore": f, "fscore_fine": fine}
 
     monkeypatch.setattr(autoselect, "fit_to_points", score)
     grid = GridSpec.cube(24)
     mode, scores, _, _ = choose_consensus(
         UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, radius[m]), grid
     )
-    assert [scores[m]["fscore"] for m in CANDIDATES] == list(fs)
+    assert [(scores[m]["fscore"], scores[m]["fscore_fine"]) for m in CANDIDATES] == list(fs)
     assert mode == chosen
+    # the rule alone, and on scores written before the finer F (the F at tol for both)
+    assert autoselect.pick(scores) == chosen
+    old = {m: {"fscore": f} for m, (f, _) in zip(CANDIDATES, fs, strict=True)}
+    top = max(f for f, _ in fs)
+    assert autoselect.pick(old) == next(
+        m for m, (f, _) in zip(CANDIDATES, fs, strict=True) if f >= top - autoselect.NEAR_F
+    )
+
+
+def test_pick_on_measured_scores():
+    """`pick` on the scores the choice measured (10^4 points, 128^3; F, and F at half the
+    tolerance to the points' planes, of vote / intersection / hull) where the finer F
+    decides."""
+    from neusoga_warp.autoselect import pick, thin_walled
+
+    def sc(*fs):
+        return {
+            m: {"fscore": f, "fscore_fine": g} for m, (f, g) in zip(CANDIDATES, fs, strict=True)
+        }
+
+    # a thin disk (thin-walled): intersection leads by 0.003 at 1%, vote lies closer
+    # (hull closer still, by less than TIE_FINE)
+    disk = sc((0.9943, 0.9610), (0.9976, 0.9483), (0.9936, 0.9636))
+    assert pick(disk, thin_walled=True) == pick(disk) == "vote"
+    # plate_holes with Gaussian noise (thick): intersection is closer by 0.025
+    plate = sc((0.9982, 0.9366), (0.9996, 0.9614), (0.9128, 0.4347))
+    assert pick(plate) == "intersection"
+    # chair_0001 (thin-walled): the 1% F alone picks vote, and vote stays
+    chair = sc((0.9922, 0.8932), (0.9918, 0.9581), (0.5015, 0.4258))
+    assert pick(chair) == "intersection" and pick(chair, thin_walled=True) == "vote"
+    # the bathtub: intersection by 0.055 at 1%, whatever the finer F
+    tub = sc((0.9072, 0.99), (0.9624, 0.905), (0.6118, 0.5712))
+    assert pick(tub) == pick(tub, thin_walled=True) == "intersection"
+    meta = SimpleNamespace(metadata={"delta_auto": {"thin_share": 0.407}})
+    assert thin_walled(meta) and not thin_walled(SimpleNamespace(metadata={}))
+
+
+def test_fine_score_is_the_f_at_half_the_tolerance():
+    """``fscore_fine`` is the F at ``FINE_TOL * tol`` (to the points' planes): a surface
+    off the points by 0.7 tol scores 1 at tol and 0 at half of it."""
+    from neusoga_warp.autoselect import fit_to_points
+
+    pts = sphere_points(3000, 0.5, seed=1)  # spacing ~0.03: every sample within tol / 2
+    tol = 0.08
+    on = fit_to_points(trimesh.creation.icosphere(4, 0.5), pts, tol, samples=4000)
+    off = fit_to_points(trimesh.creation.icosphere(4, 0.5 + 0.7 * tol), pts, tol, samples=4000)
+    assert on["fscore_fine"] > 0.97 and off["fscore"] > 0.97
+    assert off["fscore_fine"] < 0.05
 
 
 def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():

@@ -89,14 +89,27 @@ def test_grid_field_matches_pointwise_reference(reconstruction):
 def test_auto_picks_the_truer_mode(reconstruction):
     """The choice against the points (no truth involved) lands within 0.01 IoU of the
     best candidate by the analytic truth."""
-    from neusoga_warp.autoselect import CANDIDATES, TIE_F, choose_consensus
+    from neusoga_warp.autoselect import (
+        CANDIDATES,
+        NEAR_F,
+        TIE_F,
+        TIE_FINE,
+        choose_consensus,
+        thin_walled,
+    )
 
     name, model, grid, parts, truth, pts = reconstruction
     mode, scores, fields, _ = choose_consensus(
         model, pts, lambda m: ref.consensus_from_parts(parts, m, model.params.eps), grid
     )
     iou = {m: mask_iou(fields[m] > 0.5, truth) for m in CANDIDATES}
-    # the earliest candidate within TIE_F of the best F (a near tie is sampling noise)
+    # among the candidates within NEAR_F of the best F, the earliest within TIE_FINE of
+    # the best F at half the tolerance; a thin-walled model keeps vote where the F alone
+    # (the earliest within TIE_F) picks it
     top = max(scores[m]["fscore"] for m in CANDIDATES)
-    assert mode == next(m for m in CANDIDATES if scores[m]["fscore"] >= top - TIE_F)
+    first = next(m for m in CANDIDATES if scores[m]["fscore"] >= top - TIE_F)
+    near = [m for m in CANDIDATES if scores[m]["fscore"] >= top - NEAR_F]
+    top_fine = max(scores[m]["fscore_fine"] for m in near)
+    fine = next(m for m in near if scores[m]["fscore_fine"] >= top_fine - TIE_FINE)
+    assert mode == ("vote" if thin_walled(model) and first == "vote" else fine)
     assert iou[mode] >= max(iou.values()) - 0.01, f"{name}: chose {mode}, {iou}, {scores}"
