@@ -113,6 +113,7 @@ def test_fine_score_measures_to_the_planes_not_the_points():
     below the spacing; point to plane it scores ~1, and a surface offset by 0.7 ``tol``
     still scores 0."""
     import trimesh
+    from scipy.spatial import cKDTree
 
     from neusoga_warp.autoselect import fit_to_points
 
@@ -124,9 +125,7 @@ def test_fine_score_measures_to_the_planes_not_the_points():
     sq = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
     tol = 0.04
     on = fit_to_points(sq, pts, tol, samples=20000)
-    d, _ = (
-        __import__("scipy.spatial").spatial.cKDTree(pts).query(surface_samples(sq, 20000, seed=0))
-    )
+    d, _ = cKDTree(pts).query(surface_samples(sq, 20000, seed=0))
     assert 0.45 < (d <= 0.5 * tol).mean() < 0.55  # point to point: half miss tol / 2
     assert on["fscore"] > 0.999
     assert on["fscore_fine"] > 0.999
