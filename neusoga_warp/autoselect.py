@@ -52,6 +52,9 @@ CANDIDATES = ("vote", "intersection", "hull")
 SELECT_GRID = 128
 #: the finest grid a thin-walled model's candidates are compared on again (`recheck_grid`)
 THIN_SELECT_GRID = 256
+#: a thin-walled model whose best candidate's F on the coarse grid is below this is
+#: compared again too (`recheck_grid`): its walls broke up there
+RECHECK_F = 0.9
 #: points `score_points` keeps by default (stride beyond)
 MAX_SCORE_POINTS = 200_000
 #: surface samples per candidate mesh, and points (stride beyond) each is scored against
@@ -73,21 +76,22 @@ NORMAL_K = 12
 
 
 def describe(auto: dict) -> str:
-    """One line for ``metadata["consensus_auto"]``: the choice and every candidate's F."""
-    fine = all("fscore_fine" in auto[m] for m in auto["candidates"])
-    if not fine:  # metadata written before the fine score
-        return (
-            f"consensus auto: {auto['chosen']} ("
-            + ", ".join(f"{m} F={auto[m]['fscore']:.3f}" for m in auto["candidates"])
-            + f" against the points at {auto['tol']:.3g})"
-        )
+    """One line for ``metadata["consensus_auto"]``: the choice and every candidate's F
+    (``F at tol/F at tol / 2`` for the candidates of a near tie, which alone have the
+    finer one: `needs_fine`)."""
+
+    def one(m):
+        sc = auto[m]
+        fine = f"/{sc['fscore_fine']:.3f}" if "fscore_fine" in sc else ""
+        return f"{m} F={sc['fscore']:.3f}{fine}"
+
+    tols = f"{auto['tol']:.3g}"
+    if any("fscore_fine" in auto[m] for m in auto["candidates"]):
+        tols += f"/{FINE_TOL * auto['tol']:.3g}"
     return (
         f"consensus auto: {auto['chosen']} ("
-        + ", ".join(
-            f"{m} F={auto[m]['fscore']:.3f}/{auto[m]['fscore_fine']:.3f}"
-            for m in auto["candidates"]
-        )
-        + f" against the points at {auto['tol']:.3g}/{FINE_TOL * auto['tol']:.3g})"
+        + ", ".join(one(m) for m in auto["candidates"])
+        + f" against the points at {tols})"
     )
 
 
@@ -127,14 +131,27 @@ def pick(scores: dict, candidates=CANDIDATES, *, thin_walled: bool = False) -> s
     at ``tol`` for both.
     """
     f = {m: scores[m]["fscore"] for m in candidates}
-    top = max(f.values())
-    first = next(m for m in candidates if f[m] >= top - TIE_F)
-    if thin_walled and first == "vote":
-        return first
-    near = [m for m in candidates if f[m] >= top - NEAR_F]
+    near = needs_fine(scores, candidates, thin_walled=thin_walled)
+    if not near:
+        top = max(f.values())
+        return next(m for m in candidates if f[m] >= top - TIE_F)
     fine = {m: scores[m].get("fscore_fine", f[m]) for m in near}
     top_fine = max(fine.values())
     return next(m for m in near if fine[m] >= top_fine - TIE_FINE)
+
+
+def needs_fine(scores: dict, candidates=CANDIDATES, *, thin_walled: bool = False) -> list:
+    """The candidates whose F at the finer tolerance `pick` reads: the near tie (those
+    within `NEAR_F` of the best F), when it holds more than one and the thin-walled
+    rule does not keep vote; else none (the F at ``tol`` decides: the earliest
+    within `TIE_F` of the best)."""
+    f = {m: scores[m]["fscore"] for m in candidates}
+    top = max(f.values())
+    first = next(m for m in candidates if f[m] >= top - TIE_F)
+    near = [m for m in candidates if f[m] >= top - NEAR_F]
+    if len(near) < 2 or (thin_walled and first == "vote"):
+        return []
+    return near
 
 
 def select_grid(params) -> int:
@@ -142,7 +159,7 @@ def select_grid(params) -> int:
     return int(min(SELECT_GRID, max(64, int(params.raster))))
 
 
-def recheck_grid(model, chosen: str, grid: int) -> int | None:
+def recheck_grid(model, chosen: str, grid: int, best_f: float | None = None) -> int | None:
     """The finer grid to compare the candidates on again, or None.
 
     ``hull`` winning on the coarse grid is right for a cloud too sparse for
@@ -155,11 +172,19 @@ def recheck_grid(model, chosen: str, grid: int) -> int | None:
     (``metadata["delta_auto"]["thin_share"]`` at least ``fit.THIN_SHARE[1]``)
     and whose coarse winner is ``hull`` is compared again on
     ``clip(R, grid, THIN_SELECT_GRID)``, when that is finer than ``grid``.
+
+    So is one whose coarse winner, whatever it is, covers the points poorly:
+    ``best_f`` (its F at ``tol``) below `RECHECK_F`.  With ring samples every
+    1.5 px (`fit.STEP_PX`) the same bin's coarse vote edges out hull (F 0.854
+    against 0.843) though on 256^3 intersection reaches 0.991; on the dev
+    shapes' thin-walled models the coarse winner's F is 0.90-0.99.
     """
     fine = int(min(THIN_SELECT_GRID, int(model.params.raster)))
-    if chosen != "hull" or not thin_walled(model) or fine <= grid:
+    if not thin_walled(model) or fine <= grid:
         return None
-    return fine
+    if chosen == "hull" or (best_f is not None and best_f < RECHECK_F):
+        return fine
+    return None
 
 
 def choose_with_second_look(model, points, evaluate_on, grid, *, mesh_kw=None):
@@ -175,7 +200,7 @@ def choose_with_second_look(model, points, evaluate_on, grid, *, mesh_kw=None):
         return choose_consensus(model, points, lambda m: evaluate_on(g, m), g, mesh_kw=mesh_kw)
 
     mode, scores, fields, meshes = compare(grid)
-    fine = recheck_grid(model, mode, grid.shape[0])
+    fine = recheck_grid(model, mode, grid.shape[0], (scores.get(mode) or {}).get("fscore"))
     if fine is not None:
         coarse, grid = scores, GridSpec.cube(fine)
         mode, scores, fields, meshes = compare(grid)
@@ -236,7 +261,13 @@ def surface_samples(mesh, count: int, seed: int = 0, *, normals: bool = False):
 
 def point_normals(points: np.ndarray, tree=None, k: int = NORMAL_K) -> np.ndarray:
     """Unit normals (unoriented) of the local planes of ``points`` (n, 3): the least
-    principal axis of each point's ``k`` nearest neighbours (itself included)."""
+    principal axis of each point's ``k`` nearest neighbours (itself included).
+
+    The covariance's smallest eigenvalue in closed form (`_least_axis`), its
+    eigenvector as the longest cross product of two rows of ``C - lambda I``:
+    what ``np.linalg.eigh(C)[1][:, :, 0]`` gives (up to sign), in half the time
+    at 30k points; rows where the two smaller eigenvalues (nearly) coincide go
+    to ``eigh``."""
     from scipy.spatial import cKDTree
 
     pts = np.asarray(points, dtype=np.float64)
@@ -244,10 +275,108 @@ def point_normals(points: np.ndarray, tree=None, k: int = NORMAL_K) -> np.ndarra
     if k < 3:
         return np.zeros_like(pts)
     _, j = (cKDTree(pts) if tree is None else tree).query(pts, k=k, workers=-1)
-    nb = pts[j]
-    nb -= nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
-    return np.linalg.eigh(cov)[1][:, :, 0]
+    x, y, z = (pts[:, a].take(j) for a in range(3))  # (n, k) each
+    for c in (x, y, z):
+        c -= c.mean(axis=1, keepdims=True)
+    cov = (
+        (x * x).sum(1),
+        (y * y).sum(1),
+        (z * z).sum(1),
+        (x * y).sum(1),
+        (x * z).sum(1),
+        (y * z).sum(1),
+    )
+    return _least_axis(*cov)
+
+
+def _least_axis(a, b, c, d, e, f) -> np.ndarray:
+    """Unit eigenvectors of the smallest eigenvalue of the symmetric matrices
+    ``[[a, d, e], [d, b, f], [e, f, c]]`` (arrays of n): the eigenvalue by the
+    trigonometric formula (O. K. Smith, 1961), the vector as the longest cross
+    product of two rows of ``M - lambda I``; ``np.linalg.eigh`` where that is
+    ill-conditioned (the two smaller eigenvalues within ~1e-6 of the trace)."""
+    q = (a + b + c) / 3.0
+    aa, bb, cc = a - q, b - q, c - q
+    s = np.sqrt((aa * aa + bb * bb + cc * cc + 2.0 * (d * d + e * e + f * f)) / 6.0)
+    safe = np.where(s > 0.0, s, 1.0)
+    # det((M - q I) / s) / 2 = cos(3 phi)
+    det = aa * (bb * cc - f * f) - d * (d * cc - f * e) + e * (d * f - bb * e)
+    phi = np.arccos(np.clip(det / (2.0 * safe**3), -1.0, 1.0)) / 3.0
+    lam = q + 2.0 * s * np.cos(phi + 2.0 * np.pi / 3.0)
+    r0 = np.stack([a - lam, d, e], axis=1)
+    r1 = np.stack([d, b - lam, f], axis=1)
+    r2 = np.stack([e, f, c - lam], axis=1)
+    cs = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)])  # (3, n, 3)
+    n2 = np.einsum("mni,mni->mn", cs, cs)
+    best = n2.argmax(axis=0)
+    rows = np.arange(len(a))
+    out = cs[best, rows]
+    top = n2[best, rows]
+    scale = (a + b + c) ** 2
+    bad = ~(top > (1e-6 * scale) ** 2)
+    out /= np.sqrt(np.where(bad, 1.0, top))[:, None]
+    if bad.any():
+        m = np.empty((int(bad.sum()), 3, 3))
+        m[:, 0, 0], m[:, 1, 1], m[:, 2, 2] = a[bad], b[bad], c[bad]
+        m[:, 0, 1] = m[:, 1, 0] = d[bad]
+        m[:, 0, 2] = m[:, 2, 0] = e[bad]
+        m[:, 1, 2] = m[:, 2, 1] = f[bad]
+        out[bad] = np.linalg.eigh(m)[1][:, :, 0]
+    return out
+
+
+class CandidateFit:
+    """One candidate mesh measured against the scored points: each surface sample's
+    nearest point and each point's nearest surface sample, searched within ``tol``
+    (`measure_fit`).  `score` gives the F at ``tol``; `fine` the F at
+    ``FINE_TOL * tol`` to the local planes, which needs the points' normals and
+    is only wanted where candidates nearly tie (`needs_fine`)."""
+
+    def __init__(self, pts, surf, snrm, tol, near_sp, near_ps):
+        self.pts, self.surf, self.snrm, self.tol = pts, surf, snrm, tol
+        self.d_sp, self.i_sp = near_sp
+        self.d_ps, self.i_ps = near_ps
+
+    @staticmethod
+    def _f(a, b, t):
+        p = float((a <= t).mean())
+        r = float((b <= t).mean())
+        return p, r, (2 * p * r / (p + r) if p + r > 0 else 0.0)
+
+    def score(self) -> dict:
+        """{"precision", "recall", "fscore"} at ``tol``."""
+        p, r, f = self._f(self.d_sp, self.d_ps, self.tol)
+        return {"precision": p, "recall": r, "fscore": f}
+
+    def fine(self, normals: np.ndarray) -> float:
+        """The F at ``FINE_TOL * tol`` of the distances to the local planes (`fit_to_points`);
+        ``normals``: `point_normals` of the scored points."""
+
+        def planar(d, i, x, y, n):  # |(x - y[i]) . n[i]| where the nearest y is within tol
+            ok = np.isfinite(d)
+            out = d.copy()
+            j = i[ok]
+            out[ok] = np.abs(np.einsum("ij,ij->i", x[ok] - y[j], n[j]))
+            return out
+
+        sp = planar(self.d_sp, self.i_sp, self.surf, self.pts, normals)
+        ps = planar(self.d_ps, self.i_ps, self.pts, self.surf, self.snrm)
+        return self._f(sp, ps, FINE_TOL * self.tol)[2]
+
+
+def measure_fit(
+    mesh, pts: np.ndarray, tol: float, tree, *, samples: int = SCORE_SAMPLES, seed: int = 0
+) -> CandidateFit:
+    """`CandidateFit` of ``mesh`` against ``pts`` (already `score_points`; ``tree``: their
+    cKDTree)."""
+    from scipy.spatial import cKDTree
+
+    surf, snrm = surface_samples(mesh, samples, seed=seed, normals=True)
+    # only d <= tol matters: searches stop beyond it (a miss comes back as inf)
+    ub = float(np.nextafter(tol, np.inf))
+    near_sp = tree.query(surf, workers=-1, distance_upper_bound=ub)
+    near_ps = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
+    return CandidateFit(pts, surf, snrm, tol, near_sp, near_ps)
 
 
 def fit_to_points(
@@ -282,29 +411,8 @@ def fit_to_points(
         tree = cKDTree(pts)
     if normals is None:
         normals = point_normals(pts, tree)
-    surf, snrm = surface_samples(mesh, samples, seed=seed, normals=True)
-    # only d <= tol matters: searches stop beyond it (a miss comes back as inf)
-    ub = float(np.nextafter(tol, np.inf))
-    d_sp, i_sp = tree.query(surf, workers=-1, distance_upper_bound=ub)
-    d_ps, i_ps = cKDTree(surf).query(pts, workers=-1, distance_upper_bound=ub)
-
-    def fscore(a, b, t):
-        p = float((a <= t).mean())
-        r = float((b <= t).mean())
-        return p, r, (2 * p * r / (p + r) if p + r > 0 else 0.0)
-
-    def planar(d, i, x, y, n):  # |(x - y[i]) . n[i]| where the nearest y is within tol
-        ok = np.isfinite(d)
-        out = d.copy()
-        j = i[ok]
-        out[ok] = np.abs(np.einsum("ij,ij->i", x[ok] - y[j], n[j]))
-        return out
-
-    p, r, f = fscore(d_sp, d_ps, tol)
-    fine = fscore(
-        planar(d_sp, i_sp, surf, pts, normals), planar(d_ps, i_ps, pts, surf, snrm), FINE_TOL * tol
-    )[2]
-    return {"precision": p, "recall": r, "fscore": f, "fscore_fine": fine}
+    fit = measure_fit(mesh, pts, tol, tree, samples=samples, seed=seed)
+    return {**fit.score(), "fscore_fine": fit.fine(normals)}
 
 
 def score_tolerance(
@@ -365,7 +473,6 @@ def choose_consensus(
     points = score_points(points, max_points)
     tree = cKDTree(points)  # shared by the tolerance and every candidate's score
     tol = score_tolerance(model, points, tol_frac, tree=tree)
-    normals = point_normals(points, tree)  # the points' local planes, for every candidate
     kw = dict(mesh_kw or {})
 
     def mesh_and_score(field):
@@ -378,11 +485,9 @@ def choose_consensus(
         if mesh is not None and len(mesh.faces) == 0:
             mesh = None
         if mesh is None:
-            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}
-        score = fit_to_points(
-            mesh, points, tol, tree=tree, samples=samples, max_points=max_points, normals=normals
-        )
-        return mesh, score
+            return None, {"precision": 0.0, "recall": 0.0, "fscore": 0.0, "fscore_fine": 0.0}, None
+        fit = measure_fit(mesh, points, tol, tree, samples=samples)
+        return mesh, fit.score(), fit
 
     # each candidate is meshed and scored in a thread while the next one's field is
     # evaluated (here, in this thread): VTK, NumPy and the k-d tree release the GIL.
@@ -399,7 +504,16 @@ def choose_consensus(
         done = {mode: jobs[mode].result() for mode in candidates}
     meshes = {mode: done[mode][0] for mode in candidates}
     scores = {mode: done[mode][1] for mode in candidates}
-    best = pick(scores, candidates, thin_walled=thin_walled(model))
+    thin = thin_walled(model)
+    # the points' local planes (a third of the choice's time at 10^5 points) only where
+    # a near tie is decided by them
+    near = needs_fine(scores, candidates, thin_walled=thin)
+    if near:
+        normals = point_normals(points, tree)
+        for mode in near:
+            if done[mode][2] is not None:
+                scores[mode]["fscore_fine"] = done[mode][2].fine(normals)
+    best = pick(scores, candidates, thin_walled=thin)
     return best, {"tol": tol, "grid": list(grid.shape), **scores}, fields, meshes
 
 

@@ -15,6 +15,7 @@ import trimesh
 from neusoga_warp import autoselect
 from neusoga_warp.autoselect import (
     CANDIDATES,
+    RECHECK_F,
     choose_consensus,
     fit_to_points,
     score_tolerance,
@@ -200,7 +201,10 @@ def test_build_model_resolves_auto(cloud, tmp_path):
     assert auto["candidates"] == list(CANDIDATES) and auto["grid"] == [64, 64, 64]
     best = max(auto[m]["fscore"] for m in CANDIDATES)
     assert best > 0.95 and auto[auto["chosen"]]["fscore"] >= best - autoselect.NEAR_F
-    assert all(0.0 <= auto[m]["fscore_fine"] <= auto[m]["fscore"] + 0.05 for m in CANDIDATES)
+    # the finer F only for a near tie (`needs_fine`), and there at most about the F
+    near = autoselect.needs_fine(auto, thin_walled=autoselect.thin_walled(model))
+    assert [m for m in CANDIDATES if "fscore_fine" in auto[m]] == near
+    assert all(0.0 <= auto[m]["fscore_fine"] <= auto[m]["fscore"] + 0.05 for m in near)
     # 1% of the cloud's diagonal (4 sqrt(3)), or 2.5 spacings of these 6000 points
     # on area 16 pi (median nearest neighbour ~0.045): the larger, ~0.11
     assert auto["tol"] >= 0.04 * np.sqrt(3) * 0.99
@@ -287,18 +291,42 @@ def test_near_ties_are_decided_at_the_finer_tolerance(fs, chosen, monkeypatch):
     # handed (candidates are scored in threads, in no fixed order)
     radius = dict(zip(CANDIDATES, (0.5, 0.4, 0.3), strict=True))
 
-    def score(mesh, *a, **k):
+    normals_made = []
+
+    class Fit:
+        def __init__(self, f, fine):
+            self.f, self.f_fine = f, fine
+
+        def score(self):
+            return {"precision": 1, "recall": 1, "fscore": self.f}
+
+        def fine(self, normals):
+            assert normals.shape == (500, 3)
+            return self.f_fine
+
+    def measure(mesh, *a, **k):
         r = float(np.linalg.norm(mesh.vertices, axis=1).mean())
         mode = min(CANDIDATES, key=lambda m: abs(radius[m] - r))
-        f, fine = fs[CANDIDATES.index(mode)]
-        return {"precision": 1, "recall": 1, "fscore": f, "fscore_fine": fine}
+        return Fit(*fs[CANDIDATES.index(mode)])
 
-    monkeypatch.setattr(autoselect, "fit_to_points", score)
+    def normals(points, tree=None):
+        normals_made.append(len(points))
+        return np.zeros((len(points), 3))
+
+    monkeypatch.setattr(autoselect, "measure_fit", measure)
+    monkeypatch.setattr(autoselect, "point_normals", normals)
     grid = GridSpec.cube(24)
     mode, scores, _, _ = choose_consensus(
         UNIT, sphere_points(500, 0.5), lambda m: ball_field(grid, radius[m]), grid
     )
-    assert [(scores[m]["fscore"], scores[m]["fscore_fine"]) for m in CANDIDATES] == list(fs)
+    assert [scores[m]["fscore"] for m in CANDIDATES] == [f for f, _ in fs]
+    # the finer F is measured (and the points' normals made, once) for a near tie only
+    near = [m for m, (f, _) in zip(CANDIDATES, fs, strict=True) if f >= max(fs)[0] - 0.005]
+    fine = {m: scores[m]["fscore_fine"] for m in CANDIDATES if "fscore_fine" in scores[m]}
+    if len(near) > 1:
+        assert fine == {m: fs[CANDIDATES.index(m)][1] for m in near} and normals_made == [500]
+    else:
+        assert fine == {} and normals_made == []
     assert mode == chosen
     # the rule alone, and on scores written before the finer F (the F at tol for both)
     assert autoselect.pick(scores) == chosen
@@ -351,7 +379,7 @@ def test_fine_score_is_the_f_at_half_the_tolerance():
 
 
 def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():
-    from neusoga_warp.autoselect import THIN_SELECT_GRID, recheck_grid
+    from neusoga_warp.autoselect import RECHECK_F, THIN_SELECT_GRID, recheck_grid
     from neusoga_warp.observe.fit import THIN_SHARE
 
     def model(thin, raster=256):
@@ -362,7 +390,12 @@ def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():
     thin = THIN_SHARE[1]
     assert recheck_grid(model(thin), "hull", 128) == 256
     assert recheck_grid(model(thin, raster=1024), "hull", 128) == THIN_SELECT_GRID
-    assert recheck_grid(model(thin), "vote", 128) is None  # only a hull win is suspect
+    assert recheck_grid(model(thin), "vote", 128) is None  # a slice mode's win stands ...
+    assert recheck_grid(model(thin), "vote", 128, RECHECK_F) is None
+    # ... unless it covers the points poorly (walls broken up on the coarse grid)
+    assert recheck_grid(model(thin), "vote", 128, RECHECK_F - 0.01) == 256
+    assert recheck_grid(model(thin), "intersection", 128, 0.5) == 256
+    assert recheck_grid(model(0.5 * thin), "vote", 128, 0.5) is None  # not thin-walled
     assert recheck_grid(model(0.5 * thin), "hull", 128) is None  # not thin-walled
     assert recheck_grid(model(thin, raster=128), "hull", 128) is None  # nothing finer
     assert recheck_grid(SimpleNamespace(params=Params(), metadata={}), "hull", 128) is None
@@ -370,8 +403,9 @@ def test_hull_is_compared_again_on_a_finer_grid_only_for_thin_walls():
 
 @pytest.mark.slow
 def test_open_bin_is_not_closed_by_the_hull():
-    # an open-top box of single panels: on 128^3 the slice modes' 3 px walls break up
-    # and hull (which closes the top) wins; compared again on 256^3, a slice mode wins
+    # an open-top box of single panels: on 128^3 the slice modes' 3 px walls break up,
+    # so hull (which closes the top) wins or the best F is low; compared again on
+    # 256^3, a slice mode wins clearly
     import trimesh
 
     from neusoga_warp.io import sample_mesh
@@ -383,7 +417,42 @@ def test_open_bin_is_not_closed_by_the_hull():
     auto = model.metadata["consensus_auto"]
     assert auto["coarse"]["grid"] == [128, 128, 128]
     coarse = {m: auto["coarse"][m]["fscore"] for m in CANDIDATES}
-    assert max(coarse, key=coarse.get) == "hull"
+    assert max(coarse, key=coarse.get) == "hull" or max(coarse.values()) < RECHECK_F
     assert auto["grid"] == [256, 256, 256]
     assert auto["chosen"] != "hull"
     assert auto[auto["chosen"]]["fscore"] > auto["hull"]["fscore"] + 0.05
+
+
+def test_point_normals_are_the_least_principal_axes():
+    """`point_normals` (closed-form eigenvalue, cross products) against ``np.linalg.eigh`` of
+    the same covariances: random clouds, a plane, degenerate neighbourhoods (a line, a
+    cube's corners: equal eigenvalues go to eigh) and a flat, far-off, rotated patch."""
+    from scipy.spatial import cKDTree
+
+    from neusoga_warp.autoselect import NORMAL_K, _least_axis, point_normals
+
+    rng = np.random.default_rng(5)
+
+    def eigh_normals(p):
+        _, j = cKDTree(p).query(p, k=NORMAL_K)
+        nb = p[j] - p[j].mean(axis=1, keepdims=True)
+        return np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))[1][:, :, 0]
+
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    patch = np.c_[rng.random((400, 2)), 1e-4 * rng.normal(size=400)] @ rot.T + 1e3
+    for p in (rng.normal(size=(2000, 3)), sphere_points(3000, 0.5), patch):
+        got = point_normals(p)
+        assert np.allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
+        assert np.abs(np.einsum("ij,ij->i", got, eigh_normals(p))).min() > 1 - 1e-9
+    plane = np.c_[rng.random((500, 2)), np.zeros(500)]
+    assert np.abs(point_normals(plane)[:, 2]).min() > 1 - 1e-12
+    # equal smaller eigenvalues: a line (0, 0, 1), a cube's corners (all equal): eigh's answer
+    line = np.diag([1.0, 0.0, 0.0])
+    cube = np.eye(3) * 2.0
+    for m in (line, cube):
+        a, b, c, d, e, f = (
+            np.array([m[i, j]]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+        )
+        got = _least_axis(a, b, c, d, e, f)[0]
+        want = np.linalg.eigh(m[None])[1][0, :, 0]
+        assert np.allclose(got, want) and abs(np.linalg.norm(got) - 1) < 1e-12

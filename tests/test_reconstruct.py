@@ -109,7 +109,9 @@ def test_auto_picks_the_truer_mode(reconstruction):
     top = max(scores[m]["fscore"] for m in CANDIDATES)
     first = next(m for m in CANDIDATES if scores[m]["fscore"] >= top - TIE_F)
     near = [m for m in CANDIDATES if scores[m]["fscore"] >= top - NEAR_F]
-    top_fine = max(scores[m]["fscore_fine"] for m in near)
-    fine = next(m for m in near if scores[m]["fscore_fine"] >= top_fine - TIE_FINE)
-    assert mode == ("vote" if thin_walled(model) and first == "vote" else fine)
+    if (thin_walled(model) and first == "vote") or len(near) == 1:
+        assert mode == first and all("fscore_fine" not in scores[m] for m in CANDIDATES)
+    else:
+        top_fine = max(scores[m]["fscore_fine"] for m in near)
+        assert mode == next(m for m in near if scores[m]["fscore_fine"] >= top_fine - TIE_FINE)
     assert iou[mode] >= max(iou.values()) - 0.01, f"{name}: chose {mode}, {iou}, {scores}"

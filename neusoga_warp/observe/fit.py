@@ -49,7 +49,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from .simplify import polygon_keep
 
-STEP_PX = 0.75  # resampling step along each ring, pixels
+STEP_PX = 1.5  # resampling step along each ring, pixels (0.75 until issue 15 round 9: README)
 SMOOTH_PX = 2.0  # Gaussian smoothing of the traced ring, pixels (sigma along the arc)
 OFFSET_SMOOTH_PX = 2.0  # smoothing of the fitted offsets along the ring, pixels (at least)
 OFFSET_SMOOTH_SPACINGS = 2.0  # ... and at least this many point spacings
