@@ -76,7 +76,9 @@ LOCAL_PROBES = 16  # spacing probes whose median nearest-neighbour distance is t
 #: it, the median itself: the spacing of an evenly sampled surface varies ~1.5x across
 #: a slab with its slope, and the fit there stays what the median made it)
 LOCAL_MARGIN = 1.5
-SPACING_QUERIES = 2048  # points whose nearest neighbour gives an image's point spacing
+#: points whose nearest neighbour gives an image's point spacing (2048 until issue 15 round 9:
+#: README "Fewer spacing probes")
+SPACING_QUERIES = 512
 #: most points a slice's fit reads, per pixel of the raster's side R (an even subsample of
 #: its band beyond: 6,144 at the default R = 256).  Denser is worse, not better: the
 #: NEIGHBOURS nearest points of a ring sample then all lie on the near edge of the
