@@ -200,7 +200,7 @@ def choose_with_second_look(model, points, evaluate_on, grid, *, mesh_kw=None):
         return choose_consensus(model, points, lambda m: evaluate_on(g, m), g, mesh_kw=mesh_kw)
 
     mode, scores, fields, meshes = compare(grid)
-    fine = recheck_grid(model, mode, grid.shape[0], (scores.get(mode) or {}).get("fscore"))
+    fine = recheck_grid(model, mode, grid.shape[0], scores[mode]["fscore"])
     if fine is not None:
         coarse, grid = scores, GridSpec.cube(fine)
         mode, scores, fields, meshes = compare(grid)

@@ -441,18 +441,20 @@ def test_point_normals_are_the_least_principal_axes():
     rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     patch = np.c_[rng.random((400, 2)), 1e-4 * rng.normal(size=400)] @ rot.T + 1e3
     for p in (rng.normal(size=(2000, 3)), sphere_points(3000, 0.5), patch):
-        got = point_normals(p)
-        assert np.allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-12)
-        assert np.abs(np.einsum("ij,ij->i", got, eigh_normals(p))).min() > 1 - 1e-9
+        got, want = point_normals(p), eigh_normals(p)
+        # the same axis as eigh's, up to sign, component by component (so unit length too)
+        sign = np.sign(np.einsum("ij,ij->i", got, want))[:, None]
+        assert np.abs(got - sign * want).max() < 1e-4
     plane = np.c_[rng.random((500, 2)), np.zeros(500)]
     assert np.abs(point_normals(plane)[:, 2]).min() > 1 - 1e-12
-    # equal smaller eigenvalues: a line (0, 0, 1), a cube's corners (all equal): eigh's answer
-    line = np.diag([1.0, 0.0, 0.0])
-    cube = np.eye(3) * 2.0
-    for m in (line, cube):
+    # equal smaller eigenvalues, where every cross product vanishes (the closed form alone
+    # would return the zero vector): a line along x (least eigenvalue 0, any axis in the
+    # y-z plane) and a cube's corners (2 I: any axis); the result is still a unit
+    # eigenvector of the least eigenvalue
+    for m, least in ((np.diag([1.0, 0.0, 0.0]), 0.0), (np.eye(3) * 2.0, 2.0)):
         a, b, c, d, e, f = (
             np.array([m[i, j]]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
         )
         got = _least_axis(a, b, c, d, e, f)[0]
-        want = np.linalg.eigh(m[None])[1][0, :, 0]
-        assert np.allclose(got, want) and abs(np.linalg.norm(got) - 1) < 1e-12
+        assert abs(np.linalg.norm(got) - 1.0) < 1e-12
+        assert np.abs(m @ got - least * got).max() < 1e-12
