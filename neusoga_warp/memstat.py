@@ -55,8 +55,16 @@ def reset_peak_rss() -> bool:
     return status_kib("VmHWM") is not None
 
 
-#: volumes from this size on are mapped with transparent huge pages (`big_empty`)
-HUGE_MIN_BYTES = 64 * 2**20
+#: volumes from this size on are mapped with transparent huge pages (`big_empty`).
+#: 1 GiB: with THP ``defrag`` in ``madvise`` mode (the usual default) a fault in an
+#: advised mapping compacts memory synchronously when free 2 MiB runs are short,
+#: which a long-running process meets at every size.  A 1024^3 volume (4 GiB) still
+#: gains (first write 0.76 s on huge pages against 0.55-9.3 s on 4 KiB pages, this
+#: VM, separate processes); at 256^3 the marching-cubes copy (68 MB) stalled instead:
+#: the `marching cubes` stage at 10^4 bunny points, five builds in one process,
+#: 0.142 s median on huge pages against 0.053 s on small ones (a 64 MiB threshold
+#: until round 10)
+HUGE_MIN_BYTES = 1 << 30
 _HUGE = 2 * 2**20  # the x86-64 / arm64 transparent huge page
 
 

@@ -191,7 +191,7 @@ def _padded_slab(
     nx, ny, nz = vol.shape
     m = b - a + 1
     if out is None or out.shape[0] < m or out.shape[1:] != (ny + 2, nz + 2):
-        out = big_empty((m, ny + 2, nz + 2))  # huge pages from 64 MiB on (memstat)
+        out = big_empty((m, ny + 2, nz + 2))  # huge pages from 1 GiB on (memstat)
     out = out[:m]
     s0, s1 = max(a - 1, 0), min(b - 1, nx - 1)  # padded plane i is sample plane i - 1
     lo, hi = s0 + 1 - a, s1 + 2 - a  # out planes holding samples: [lo, hi)

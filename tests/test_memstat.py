@@ -7,7 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from neusoga_warp.memstat import HUGE_MIN_BYTES, big_empty
+from neusoga_warp import memstat
+from neusoga_warp.memstat import big_empty
+
+#: the tests of the huge-page path lower the threshold to this (the mechanism, not the
+#: default: 1 GiB, which would make each test write a gigabyte)
+TEST_HUGE = 64 * 2**20
 
 
 @pytest.mark.parametrize("shape", [(3, 5, 7), (0, 4), (1,)])
@@ -42,8 +47,9 @@ def _anon_huge_kib(addr: int) -> int:
     return 0
 
 
-def test_large_array_is_on_huge_pages_where_the_kernel_has_them():
-    n = HUGE_MIN_BYTES // 4 + 12345  # float32 elements, a little over the threshold
+def test_large_array_is_on_huge_pages_where_the_kernel_has_them(monkeypatch):
+    monkeypatch.setattr(memstat, "HUGE_MIN_BYTES", TEST_HUGE)
+    n = TEST_HUGE // 4 + 12345  # float32 elements, a little over the threshold
     a = big_empty((n,), np.float32)
     assert a.shape == (n,) and a.flags.writeable and a.flags.c_contiguous
     assert a.ctypes.data % (2 * 2**20) == 0  # a huge page boundary
@@ -53,10 +59,33 @@ def test_large_array_is_on_huge_pages_where_the_kernel_has_them():
         pytest.skip("no transparent huge pages on this kernel")
     # at least half of the 64 MiB faulted as 2 MiB pages (the kernel may fall back
     # to small pages for a few when memory is fragmented)
-    assert _anon_huge_kib(a.ctypes.data) >= HUGE_MIN_BYTES // 2 // 1024
+    assert _anon_huge_kib(a.ctypes.data) >= TEST_HUGE // 2 // 1024
 
 
-def test_grid_output_on_huge_pages_equals_a_preallocated_one():
+def _own_mapping(a: np.ndarray) -> bool:
+    """``a`` lives in a mapping of big_empty's own (not NumPy's allocator)."""
+    base = a
+    while base is not None and not isinstance(base, mmap.mmap):
+        nxt = "base" if isinstance(base, np.ndarray) else "obj"  # an array, or a memoryview
+        base = getattr(base, nxt, None)
+    return isinstance(base, mmap.mmap)
+
+
+@pytest.mark.parametrize("threshold, own", [(TEST_HUGE, True), (None, False)])
+def test_the_threshold_decides_the_path(monkeypatch, threshold, own):
+    # 64 MiB + a little, the size of a 256^3 float32 volume: NumPy's allocator at
+    # the default threshold, big_empty's advised mapping at a lower one
+    if threshold is not None:
+        monkeypatch.setattr(memstat, "HUGE_MIN_BYTES", threshold)
+    assert memstat.HUGE_MIN_BYTES > TEST_HUGE or threshold is not None
+    a = big_empty((TEST_HUGE // 4 + 12345,), np.float32)
+    assert a.ctypes.data % (2 * 2**20 if own else 4096) == 0 and a.flags.writeable
+    a[:] = 1.0
+    assert _own_mapping(a) is own and a[-1] == 1.0
+
+
+def test_grid_output_on_huge_pages_equals_a_preallocated_one(monkeypatch):
+    monkeypatch.setattr(memstat, "HUGE_MIN_BYTES", TEST_HUGE)
     from synthetic import sphere
 
     from neusoga_warp.backends import get_backend
@@ -67,7 +96,7 @@ def test_grid_output_on_huge_pages_equals_a_preallocated_one():
     pts, _ = sphere(3000, np.random.default_rng(1))
     model = build_model(pts, Params(slices=16, raster=96, consensus="vote"))
     backend = get_backend("auto")
-    g = GridSpec.cube(256)  # 64 MiB of float32: big_empty's huge-page path
+    g = GridSpec.cube(256)  # 64 MiB of float32: big_empty's huge-page path at TEST_HUGE
     fresh = backend.evaluate_grid(model, g)
     assert fresh.ctypes.data % (2 * 2**20) == 0
     out = np.empty(g.shape, np.float32)

@@ -285,3 +285,16 @@ def test_no_platform_is_backend_unavailable(monkeypatch):
         OpenCLBackend()
     assert "no OpenCL platform" in str(exc.value) and "neusoga-warp[opencl]" in str(exc.value)
     assert OpenCLBackend.probe()[0].usable is False
+
+
+def test_a_cpu_pocl_cannot_compile_for_is_explained_in_one_line():
+    """PoCL whose LLVM predates the CPU (AMD family 26 with the 3.0 wheel): the build
+    error says why and what to use instead; other build errors keep PoCL's words."""
+    from neusoga_warp.backends.opencl_backend import _build_failure
+
+    pocl = "clBuildProgram failed: BUILD_PROGRAM_FAILURE\n\nerror: unknown target CPU 'generic'\n"
+    msg = _build_failure(RuntimeError(pocl))
+    assert "cannot compile kernels on this CPU" in msg and "--backend warp" in msg
+    assert "unknown target CPU 'generic'" in msg and "\n" not in msg
+    other = _build_failure(RuntimeError("<source>:3:1: error: expected ';'\n"))
+    assert other == "OpenCL program build failed: <source>:3:1: error: expected ';'"

@@ -125,7 +125,7 @@ def test_linear_loft_is_smoother_on_a_sphere():
     pts = np.asarray(trimesh.sample.sample_surface(truth, 10000, seed=0)[0])
     nc = {}
     for pn in (1, 2):
-        res = reconstruct(pts, Params(psps_n=pn, consensus="vote"), grid=256, backend="opencl")
+        res = reconstruct(pts, Params(psps_n=pn, consensus="vote"), grid=256, backend="auto")
         m = res.mesh
         c = np.abs(
             (

@@ -244,13 +244,41 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
             try:
                 prg = cl.Program(ctx, kernel_source()).build(options=list(options))
             except cl.RuntimeError as exc:
-                msg = str(exc).strip().splitlines()
-                raise BackendUnavailable(
-                    "OpenCL program build failed: " + " | ".join(m for m in msg if m)[:2000]
-                ) from None
+                raise BackendUnavailable(_build_failure(exc)) from None
             _PROGRAMS[key] = prg
             BUILD_COUNT += 1
         return prg
+
+
+def _build_failure(exc) -> str:
+    """The one-line reason for a failed program build (a known PoCL limit explained)."""
+    msg = " | ".join(m for m in str(exc).strip().splitlines() if m)
+    if "unknown target CPU" in msg:
+        return (
+            "OpenCL cannot compile kernels on this CPU: the PoCL driver's LLVM does not "
+            "recognise it and asks clang for target CPU 'generic', which clang refuses "
+            "(seen with pocl-binary-distribution 3.0 on AMD family 26, Zen 5); use "
+            "--backend warp (the default) or numpy, or a PoCL built with a newer LLVM. "
+            "PoCL said: " + msg[:1500]
+        )
+    return "OpenCL program build failed: " + msg[:2000]
+
+
+#: a kernel that any working OpenCL C compiler builds (`OpenCLBackend.probe`)
+PROBE_SOURCE = "__kernel void neusoga_probe(__global float *a) { a[get_global_id(0)] = 1.0f; }"
+_PROBED: dict = {}
+
+
+def _compiles(cl, dev) -> str | None:
+    """None if the device's compiler builds `PROBE_SOURCE`, else why not (once per device)."""
+    key = dev.int_ptr
+    if key not in _PROBED:
+        try:
+            cl.Program(cl.Context([dev]), PROBE_SOURCE).build(options=list(BASE_OPTIONS))
+            _PROBED[key] = None
+        except cl.RuntimeError as exc:
+            _PROBED[key] = _build_failure(exc)
+    return _PROBED[key]
 
 
 @dataclass
@@ -329,12 +357,15 @@ class OpenCLBackend(KernelBackend):
                     )
                 )
             for di, dev in enumerate(devs):
+                # a device whose compiler cannot build a kernel is not usable
+                why_not = _compiles(cl, dev)
                 infos.append(
                     BackendInfo(
                         "opencl",
                         f"opencl:{pi}:{di}",
-                        True,
-                        f"{plat.name.strip()} / {dev.name.strip()} ({_type_name(cl, dev)}, "
+                        why_not is None,
+                        why_not
+                        or f"{plat.name.strip()} / {dev.name.strip()} ({_type_name(cl, dev)}, "
                         f"{dev.max_compute_units} compute units, "
                         f"max buffer {dev.max_mem_alloc_size >> 20} MiB)",
                     )

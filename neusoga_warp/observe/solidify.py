@@ -15,7 +15,9 @@ the ``edt`` package's, ~2x faster than SciPy's, or SciPy's squared and
 rounded), compared with ``r^2``: exact integers, so ``d^2 <= r^2`` is the same
 test as ``d <= r`` on SciPy's float distance, bit for bit.  Each radius's
 closing is computed once (`solidify` keeps the dilation, fill and result of
-every radius it tried).
+every radius it tried).  With OpenCV installed (the ``[fast]`` extra) the
+morphology, the labelling and the transform are OpenCV's (`_load_cv2`):
+the same sets, components and integers at a fraction of the per-call cost.
 
 The adaptive radius (decision, see README design notes):
 
@@ -69,6 +71,7 @@ The adaptive radius (decision, see README design notes):
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +99,13 @@ def sq_edt(mask: np.ndarray) -> np.ndarray:
     (``edt`` returns infinity there).
     """
     mask = np.asarray(mask, dtype=bool)
+    if _cv2 is not None and max(mask.shape, default=0) <= CV2_EDT_MAX_PX and not mask.all():
+        # exact Euclidean transform (Felzenszwalb's) in float32: on sides up to
+        # CV2_EDT_MAX_PX its distances square back (float64, rounded) to the exact
+        # integers, as float32 like edt's
+        d = _cv2.distanceTransform(_u8(mask), _cv2.DIST_L2, _cv2.DIST_MASK_PRECISE)
+        d = d.astype(np.float64)
+        return np.rint(d * d).astype(np.float32)
     if _edt is not None and not mask.all():
         return _edt.edtsq(mask, black_border=False, parallel=1)
     d = ndimage.distance_transform_edt(mask)
@@ -110,7 +120,51 @@ def _load_edt():
     return edt
 
 
+def _load_cv2():
+    """OpenCV (the ``[fast]`` extra), single-threaded, or None (not installed, or
+    ``NEUSOGA_OPENCV=0``).  Its morphology, labelling and distance transform give
+    the same sets, partitions and integers as the NumPy / SciPy code they replace
+    (tests/test_solidify_opencv.py), at a few microseconds a call: the per-image
+    work is hundreds of calls on images of ~10^4 pixels, where NumPy's and
+    SciPy's overhead per call dominates.  One thread: the images are small, the
+    process pool uses the cores, and a forked worker must not inherit a thread
+    pool (so this sets ``cv2.setNumThreads(1)`` for the whole process)."""
+    if os.environ.get("NEUSOGA_OPENCV", "1").strip().lower() in ("0", "no", "off", "false"):
+        return None
+    try:
+        import cv2
+    except ImportError:
+        return None
+    cv2.setNumThreads(1)
+    return cv2
+
+
+def _u8(mask: np.ndarray) -> np.ndarray:
+    """A C-contiguous uint8 view (or copy) of a bool image, for OpenCV."""
+    return np.ascontiguousarray(mask).view(np.uint8)
+
+
+def label(mask: np.ndarray, eight: bool = False) -> tuple[np.ndarray, int]:
+    """``ndimage.label`` with the cross (``eight``: the 3x3 square): (labels, count).
+
+    The same components and count; OpenCV's labels number them in another
+    order, so callers use labels only as names (which pixels share one).
+    """
+    if _cv2 is not None and mask.ndim == 2 and mask.size:
+        n, lab = _cv2.connectedComponents(
+            _u8(mask), connectivity=8 if eight else 4, ltype=_cv2.CV_32S
+        )
+        return lab, n - 1
+    return ndimage.label(mask, structure=SQUARE if eight else CROSS)
+
+
 _edt = _load_edt()
+_cv2 = _load_cv2()
+#: `sq_edt` takes OpenCV's transform on images up to this side: squared distances
+#: up to 2 x 511^2 = 522,242.  Its float32 distances square back to the exact
+#: integers there; beyond ~7.8e5 some do not (OpenCV 5.1: a 2 x 1400 strip is off
+#: by one from d^2 = 783,226 on; tests/test_solidify_opencv.py)
+CV2_EDT_MAX_PX = 512
 #: 4- and 8-connectivity, made once (``ndimage.label``'s default is the cross,
 #: which it would otherwise build on every call)
 CROSS = ndimage.generate_binary_structure(2, 1)
@@ -146,6 +200,14 @@ def _morph(mask: np.ndarray, half: list[int], erode: bool, border: bool = False)
     instead of one pass per element of the structure (~10x faster).
     """
     m = np.asarray(mask, dtype=bool)
+    if _cv2 is not None and m.ndim == 2 and m.size:
+        k = _kernel(tuple(half))
+        if erode:
+            bv = 1 if border else 0
+            out = _cv2.erode(_u8(m), k, borderType=_cv2.BORDER_CONSTANT, borderValue=bv)
+        else:
+            out = _cv2.dilate(_u8(m), k, borderType=_cv2.BORDER_CONSTANT, borderValue=0)
+        return out.view(bool)
     runs = {0: m}
     h = m
     for a in range(1, max(half) + 1):
@@ -173,6 +235,18 @@ def _morph(mask: np.ndarray, half: list[int], erode: bool, border: bool = False)
             out[k:] |= row[:-k]
             out[:-k] |= row[k:]
     return out
+
+
+_KERNELS: dict[tuple, np.ndarray] = {}
+
+
+def _kernel(half: tuple) -> np.ndarray:
+    """`_morph`'s structuring element ``{(k, j) : |j| <= half[|k|]}`` as a uint8 image."""
+    if half not in _KERNELS:
+        K, J = len(half) - 1, max(half)
+        i, j = np.mgrid[-K : K + 1, -J : J + 1]
+        _KERNELS[half] = (np.abs(j) <= np.asarray(half)[np.abs(i)]).astype(np.uint8)
+    return _KERNELS[half]
 
 
 def dilate_disk(mask: np.ndarray, r: int, d2_out: np.ndarray | None = None) -> np.ndarray:
@@ -276,7 +350,7 @@ def holes_within(bg: np.ndarray) -> tuple[np.ndarray | None, int]:
     with ``B`` the dots' box (beyond it, every step outwards moves away from
     every dot).  The labelling runs on ``B`` only, not on the padded frame.
     """
-    lab, n = ndimage.label(bg, structure=CROSS)
+    lab, n = label(bg)
     if n == 0:
         return None, 0
     outside = np.zeros(n + 1, bool)
@@ -355,7 +429,7 @@ def dilation_topology(
     holes, nh = holes_within(~dil[box])
     if not _diagonal(win):
         return 1 + nh - euler4(~win), holes
-    return ndimage.label(win, structure=CROSS)[1], holes
+    return label(win)[1], holes
 
 
 def _diagonal(x: np.ndarray) -> bool:
@@ -482,7 +556,7 @@ def _box(mask: np.ndarray) -> tuple[slice, slice] | None:
 def component_areas(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(labels, areas): 8-connected component labels of ``mask`` and the pixel
     count of each label (``areas[0]``, the background, is set to 0)."""
-    lab, _nl = ndimage.label(mask, structure=SQUARE)
+    lab, _nl = label(mask, eight=True)
     areas = np.bincount(lab.ravel())
     areas[0] = 0
     return lab, areas
@@ -681,7 +755,7 @@ def link_line_ends(solid: np.ndarray, gap: float) -> np.ndarray:
     """
     if gap < 2.0 or not solid.any():
         return solid
-    lab, n = ndimage.label(solid, structure=SQUARE)
+    lab, n = label(solid, eight=True)
     if n < 2:
         return solid
     ij = np.argwhere(solid)
@@ -833,7 +907,7 @@ def _far_parts(parts: np.ndarray, solid: np.ndarray, box, g: int) -> np.ndarray:
     far = parts & ~near
     if not far.any():
         return np.zeros_like(parts)
-    lab, n = ndimage.label(parts, structure=SQUARE)
+    lab, n = label(parts, eight=True)
     keep = np.zeros(n + 1, bool)
     keep[lab[far]] = True
     keep[0] = False
