@@ -28,6 +28,7 @@ edges non-manifold on small models.
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -370,7 +371,9 @@ def marching_cubes_chunked(
     npad = vol.shape[0] + 2
     budget = int(max_memory or min(default_max_memory(), MC_DEFAULT_SLAB_BYTES))
     rows = min(npad, _slab_rows(vol.shape, budget, MC_BYTES_PER_VOXEL[method]))
-    buf = None  # one slab buffer for every slab: no fresh pages per slab
+    # one slab buffer for every slab (no fresh pages per slab), and between calls the
+    # one a previous call of this plane size left (`_take_spare`)
+    buf = first = _take_spare(vol.shape, rows)
     all_v, all_f = [], []
     n_total = 0
     seam = None  # (positions, global indices) of the vertices near the shared plane
@@ -378,8 +381,8 @@ def marching_cubes_chunked(
     while True:
         b = min(a + rows - 1, npad - 1)
         slab = _padded_slab(vol, a, b, level, out=buf)
-        if buf is None and b < npad - 1:
-            buf = slab  # the first slab has the most planes (only the last is shorter)
+        if buf is None:
+            buf = first = slab  # the first slab has the most planes (only the last is shorter)
         # (flying edges returns nothing for a slab no surface crosses: no passes to check)
         if method != "vtk" and not slab.min() < level < slab.max():
             v, f = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # no surface crosses it
@@ -413,9 +416,53 @@ def marching_cubes_chunked(
         on = np.flatnonzero(np.abs(v[:, 0] - b) <= 0.5)
         seam = (v[on], to_global[on])
         a = b  # the next slab starts at this slab's last plane
+    _keep_spare(first)  # nothing returned refers to it (vertices and faces are copies)
     if len(all_v) == 1:  # one slab: its arrays as they are, no copies
         return all_v[0], all_f[0]
     return np.concatenate(all_v), np.concatenate(all_f)
+
+
+#: padded-slab buffers kept between marching-cubes calls, at most this many bytes in all
+SPARE_MAX_BYTES = 256 << 20
+_SPARE: dict[tuple[int, int], np.ndarray] = {}  # by plane shape, the most recent last
+_SPARE_LOCK = threading.Lock()
+
+
+def _take_spare(shape, rows: int) -> np.ndarray | None:
+    """The buffer a previous `marching_cubes_chunked` left for planes of this volume's
+    size, if it holds a slab of ``rows`` padded planes (and no other call holds it).
+
+    Writing a fresh 68 MB slab (256^3) costs its page faults, and in a process that
+    has been allocating (the pipeline) those of a huge-page-advised mapping (NumPy
+    advises from 4 MiB) stall on memory compaction: `_padded_slab` of the 256^3
+    bunny field took 0.011 s alone and 0.038-0.107 s in six of eight builds of the
+    pipeline.  A reused buffer faults nothing; the next call overwrites every plane
+    it reads (`_padded_slab` fills the padding too).
+    """
+    tail = (shape[1] + 2, shape[2] + 2)
+    with _SPARE_LOCK:
+        buf = _SPARE.get(tail)
+        if buf is not None and buf.shape[0] >= rows:
+            return _SPARE.pop(tail)
+    return None
+
+
+def _keep_spare(buf: np.ndarray | None) -> None:
+    """Keep ``buf`` for the next call with its plane size; the oldest others go first
+    beyond `SPARE_MAX_BYTES` (a larger buffer is not kept)."""
+    if buf is None or buf.nbytes > SPARE_MAX_BYTES:
+        return
+    with _SPARE_LOCK:
+        _SPARE.pop(buf.shape[1:], None)
+        _SPARE[buf.shape[1:]] = buf
+        while sum(b.nbytes for b in _SPARE.values()) > SPARE_MAX_BYTES:
+            _SPARE.pop(next(iter(_SPARE)))
+
+
+def release_spare() -> None:
+    """Free the padded-slab buffers kept between marching-cubes calls."""
+    with _SPARE_LOCK:
+        _SPARE.clear()
 
 
 def mesh_stats(mesh) -> dict:

@@ -143,3 +143,49 @@ def test_no_surface_and_bad_method():
         mesh_from_field(np.zeros(grid.shape, np.float32), grid, np.zeros(3), 1.0)
     with pytest.raises(NeusogaError, match="unknown marching-cubes method"):
         mesh_from_field(np.ones(grid.shape, np.float32), grid, np.zeros(3), 1.0, method="x")
+
+
+def test_the_kept_slab_buffer_changes_no_mesh():
+    """Marching cubes keeps its padded-slab buffer for the next call of the same plane
+    size (`mesh._take_spare`): a mesh made after another field's, in that buffer, is
+    the mesh made in a fresh one, array for array, for every method; a slab too large
+    to keep is not kept, and concurrent calls each get a buffer of their own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from neusoga_warp import mesh as M
+
+    torus, _ = torus_field(40)
+    noise = noise_field(40)
+    for method in (p.values[0] for p in mesh_methods()):
+        M.release_spare()
+        fresh = marching_cubes_chunked(noise, 0.5, method=method)
+        M.release_spare()
+        marching_cubes_chunked(torus, 0.5, method=method)
+        kept = M._SPARE[(42, 42)]
+        again = marching_cubes_chunked(noise, 0.5, method=method)
+        assert M._SPARE[(42, 42)] is kept  # the same buffer, used and kept again
+        for a, b in zip(fresh, again, strict=True):
+            np.testing.assert_array_equal(a, b)
+        # several slabs (max_memory) reuse it too, and the result is the one-shot one's
+        slabs = marching_cubes_chunked(noise, 0.5, method=method, max_memory=20 * 44 * 44 * 64)
+        assert len(slabs[1]) == len(fresh[1])
+    # concurrent calls: one takes the buffer, the others allocate their own
+    M.release_spare()
+    with ThreadPoolExecutor(4) as ex:
+        outs = list(
+            ex.map(lambda f: marching_cubes_chunked(f, 0.5, method="skimage"), [noise, torus] * 4)
+        )
+    want = [marching_cubes_chunked(f, 0.5, method="skimage") for f in (noise, torus)]
+    for k, out in enumerate(outs):
+        for a, b in zip(out, want[k % 2], strict=True):
+            np.testing.assert_array_equal(a, b)
+    # a buffer over the cap is not kept
+    M.release_spare()
+    old = M.SPARE_MAX_BYTES
+    try:
+        M.SPARE_MAX_BYTES = 1000
+        marching_cubes_chunked(noise, 0.5, method="skimage")
+        assert not M._SPARE
+    finally:
+        M.SPARE_MAX_BYTES = old
+        M.release_spare()
