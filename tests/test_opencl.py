@@ -298,3 +298,44 @@ def test_a_cpu_pocl_cannot_compile_for_is_explained_in_one_line():
     assert "unknown target CPU 'generic'" in msg and "\n" not in msg
     other = _build_failure(RuntimeError("<source>:3:1: error: expected ';'\n"))
     assert other == "OpenCL program build failed: <source>:3:1: error: expected ';'"
+
+
+def test_probe_reports_a_device_that_will_not_open_or_build():
+    """`_compiles` turns a failing context or build into the device's reason (one line),
+    not a traceback out of `neusoga backends`."""
+    from neusoga_warp.backends import opencl_backend as ob
+
+    class Err(Exception):
+        pass
+
+    class FakeCL:
+        Error = Err
+        RuntimeError = Err
+
+        def __init__(self, ctx_fails):
+            self.ctx_fails = ctx_fails
+
+        def Context(self, devs):
+            if self.ctx_fails:
+                raise Err("clCreateContext failed:\nDEVICE_NOT_AVAILABLE")
+            return object()
+
+        def Program(self, ctx, src):
+            class P:
+                def build(self, options):
+                    raise Err("clBuildProgram failed\nerror: unknown target CPU 'generic'")
+
+            return P()
+
+    class Dev:
+        def __init__(self, p):
+            self.int_ptr = p
+
+    ob._PROBED.pop(-1, None)
+    ob._PROBED.pop(-2, None)
+    why = ob._compiles(FakeCL(True), Dev(-1))
+    assert why.startswith("OpenCL context creation failed:") and "\n" not in why
+    why = ob._compiles(FakeCL(False), Dev(-2))
+    assert "cannot compile kernels on this CPU" in why
+    ob._PROBED.pop(-1, None)
+    ob._PROBED.pop(-2, None)

@@ -274,9 +274,14 @@ def _compiles(cl, dev) -> str | None:
     key = dev.int_ptr
     if key not in _PROBED:
         try:
-            cl.Program(cl.Context([dev]), PROBE_SOURCE).build(options=list(BASE_OPTIONS))
+            ctx = cl.Context([dev])
+        except cl.Error as exc:  # a device that lists but will not open
+            _PROBED[key] = "OpenCL context creation failed: " + " ".join(str(exc).split())[:500]
+            return _PROBED[key]
+        try:
+            cl.Program(ctx, PROBE_SOURCE).build(options=list(BASE_OPTIONS))
             _PROBED[key] = None
-        except cl.RuntimeError as exc:
+        except cl.Error as exc:
             _PROBED[key] = _build_failure(exc)
     return _PROBED[key]
 
