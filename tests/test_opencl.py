@@ -327,15 +327,13 @@ def test_probe_reports_a_device_that_will_not_open_or_build():
 
             return P()
 
-    class Dev:
-        def __init__(self, p):
-            self.int_ptr = p
-
-    ob._PROBED.pop(-1, None)
-    ob._PROBED.pop(-2, None)
-    why = ob._compiles(FakeCL(True), Dev(-1))
-    assert why.startswith("OpenCL context creation failed:") and "\n" not in why
-    why = ob._compiles(FakeCL(False), Dev(-2))
-    assert "cannot compile kernels on this CPU" in why
-    ob._PROBED.pop(-1, None)
-    ob._PROBED.pop(-2, None)
+    keys = [(-1, -1), (-2, -2)]  # no real device's (platform, device) indices
+    try:
+        why = ob._compiles(FakeCL(True), *keys[0], object())
+        assert why.startswith("OpenCL context creation failed:") and "\n" not in why
+        why = ob._compiles(FakeCL(False), *keys[1], object())
+        assert "cannot compile kernels on this CPU" in why
+    finally:
+        for k in keys:
+            ob._PROBED.pop(k, None)
+            ob._CONTEXTS.pop(k, None)

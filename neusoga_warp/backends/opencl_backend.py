@@ -250,12 +250,17 @@ def get_program(cl, ctx, options: tuple[str, ...] = BASE_OPTIONS):
         return prg
 
 
+#: how a build failure that is a platform limit (PoCL's LLVM does not know the CPU)
+#: begins; `.ci/run` reads it to tell that case from every other OpenCL failure
+UNKNOWN_CPU = "OpenCL cannot compile kernels on this CPU"
+
+
 def _build_failure(exc) -> str:
     """The one-line reason for a failed program build (a known PoCL limit explained)."""
     msg = " | ".join(m for m in str(exc).strip().splitlines() if m)
     if "unknown target CPU" in msg:
         return (
-            "OpenCL cannot compile kernels on this CPU: the PoCL driver's LLVM does not "
+            UNKNOWN_CPU + ": the PoCL driver's LLVM does not "
             "recognise it and asks clang for target CPU 'generic', which clang refuses "
             "(seen with pocl-binary-distribution 3.0 on AMD family 26, Zen 5); use "
             "--backend warp (the default) or numpy, or a PoCL built with a newer LLVM. "
@@ -269,12 +274,13 @@ PROBE_SOURCE = "__kernel void neusoga_probe(__global float *a) { a[get_global_id
 _PROBED: dict = {}
 
 
-def _compiles(cl, dev) -> str | None:
-    """None if the device's compiler builds `PROBE_SOURCE`, else why not (once per device)."""
-    key = dev.int_ptr
+def _compiles(cl, pi: int, di: int, dev) -> str | None:
+    """None if the device's compiler builds `PROBE_SOURCE`, else why not (once per device;
+    in the device's shared context, `_context`)."""
+    key = (pi, di)
     if key not in _PROBED:
         try:
-            ctx = cl.Context([dev])
+            ctx = _context(cl, pi, di, dev)
         except cl.Error as exc:  # a device that lists but will not open
             _PROBED[key] = "OpenCL context creation failed: " + " ".join(str(exc).split())[:500]
             return _PROBED[key]
@@ -363,7 +369,7 @@ class OpenCLBackend(KernelBackend):
                 )
             for di, dev in enumerate(devs):
                 # a device whose compiler cannot build a kernel is not usable
-                why_not = _compiles(cl, dev)
+                why_not = _compiles(cl, pi, di, dev)
                 infos.append(
                     BackendInfo(
                         "opencl",
