@@ -139,6 +139,11 @@ class Params:
     # hole (even-odd nesting of the dotted boundaries, observe.nesting); "fill" = SPEC
     # 6.4 as written, everything enclosed is solid
     holes: str = "nested"
+    # a slice's raster also holds the points within this many slice spacings of it,
+    # each moved along its local tangent plane onto the slice plane where that move
+    # is at most observe.tangent.TANGENT_SHIFT_PX (an edge-on wall's dotted line
+    # fills in; observe.tangent); 0 = off, the slab's own points only (SPEC 6.3)
+    borrow_spacings: float = 2.0
 
     @property
     def pixel(self) -> float:
@@ -235,6 +240,12 @@ class Params:
                 f"fit_spacing must be one of {', '.join(FIT_SPACINGS)}, got {self.fit_spacing!r}",
             ),
             (
+                _finite(self.borrow_spacings)
+                and (self.borrow_spacings == 0 or self.gamma <= self.borrow_spacings <= 8.0),
+                f"borrow_spacings must be 0 (off) or in [gamma, 8] (gamma = {self.gamma}), "
+                f"got {self.borrow_spacings}",
+            ),
+            (
                 self.holes in HOLES,
                 f"holes must be one of {', '.join(HOLES)}, got {self.holes!r}",
             ),
@@ -263,7 +274,8 @@ class Params:
         ``chord_factor = 0`` (`Model.from_dict`) and write back byte-identical.
         The same holds for ``sheet_px`` and for the outlier filter
         (``outlier_ratio``, with ``outlier_k``): left out when 0, and a file
-        without them loads with them at 0.
+        without them loads with them at 0.  And ``borrow_spacings``: left out
+        when 0, a file without it loads as 0 (its slices held their slabs' points).
         """
         d = asdict(self)
         if d.get("frame") == "axes":
@@ -276,6 +288,8 @@ class Params:
             del d["mend_px"]
         if d.get("outlier_ratio") == 0:
             del d["outlier_ratio"], d["outlier_k"]
+        if d.get("borrow_spacings") == 0:
+            del d["borrow_spacings"]
         return d
 
 
@@ -536,6 +550,7 @@ class Model:
                 "mend_px": 0,
                 "holes": "fill",
                 "fit_spacing": "global",  # (its rings were fitted to the median spacing)
+                "borrow_spacings": 0.0,  # (its slices held their slabs' points only)
             }
             # a file without psps_n blended its slices with the sheets' order n
             old["psps_n"] = pd.get("n", Params.n)

@@ -75,7 +75,9 @@ def test_chunked_pool_matches_serial(monkeypatch, tmp_path):
     from neusoga_warp.model import Params, save_model
 
     pts, _ = SHAPES["box"](1500, np.random.default_rng(1234))
-    params = Params(raster=128)
+    # without the borrowed dots (observe.tangent), which close most of what the
+    # mending would: here the mending across the seams is what is tested
+    params = Params(raster=128, borrow_spacings=0.0)
     monkeypatch.setattr(cloud, "CHUNK_SLICES", 3)
     files = []
     for workers in (1, 2):

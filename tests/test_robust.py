@@ -338,7 +338,8 @@ def test_mend_closes_the_crack_one_sparse_slice_cuts_through_the_solid():
     centre = np.zeros((1, 3))
     got = {}
     for w in (0, 2):
-        p = Params(raster=64, slices=16, consensus="intersection", mend_px=w)
+        # without the borrowed dots, which close this crack by themselves (below)
+        p = Params(raster=64, slices=16, consensus="intersection", mend_px=w, borrow_spacings=0)
         model = build_model(pts, p, workers=1)
         parts = be.evaluate_points(model, centre, parts=True)
         got[w] = (float(parts["x"][0]), float(parts["field"][0]), model)
@@ -351,6 +352,19 @@ def test_mend_closes_the_crack_one_sparse_slice_cuts_through_the_solid():
     d0 = got[0][2].to_dict()  # off: the key is left out, and a file without it loads as off
     assert "mend_px" not in d0["params"] and "slices_mended" not in d0["metadata"]
     assert Model.from_dict(d0).params.mend_px == 0
+
+
+def test_borrowed_dots_close_the_crack_without_mending():
+    # the points beside the sparse slab, moved along their tangent planes onto the
+    # slice (observe.tangent), fill its line where its own points do not
+    from neusoga_warp.backends import get_backend
+    from neusoga_warp.pipeline import build_model
+
+    pts = cube_without_an_edge_strip(12000, np.random.default_rng(8))
+    p = Params(raster=64, slices=16, consensus="intersection", mend_px=0)
+    model = build_model(pts, p, workers=1)
+    parts = get_backend("numpy").evaluate_points(model, np.zeros((1, 3)), parts=True)
+    assert float(parts["x"][0]) > 0.9 and float(parts["field"][0]) > 0.9
 
 
 def test_mend_leaves_a_clean_solid_alone():

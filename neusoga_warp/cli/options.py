@@ -52,6 +52,9 @@ PARAM_HELP = {
     "around each ring sample (local; never below the image's median) or the median (global)",
     "holes": "slices' holes: nested (a boundary inside an enclosed region bounds a hole, "
     "even-odd) or fill (everything a boundary encloses is solid, SPEC 6.4)",
+    "borrow_spacings": "a slice's raster also holds the points within this many slice "
+    "spacings, moved along their tangent planes onto it (an edge-on wall's dotted line "
+    "fills in; 0: off, the slab's own points only)",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",

@@ -556,6 +556,20 @@ def observe_cloud(
         layouts = slab_layouts(
             q, slices=params.slices, gamma=params.gamma, R=R, threads=min(workers, 2)
         )
+    borrowed = [None, None, None]
+    n_lent = [0, 0, 0]  # points lent to slices besides their own slabs', per axis
+    from . import tangent
+
+    lending = params.borrow_spacings > 0 and len(q) <= tangent.TANGENT_MAX_POINTS
+    if lending:
+        with stage(timings, "slices: borrow along the tangent planes"):
+            normals, planar = tangent.local_normals(q, threads=min(workers, 2))
+            borrowed = [
+                tangent.borrowed_pixels(lay, q, normals, planar, R, params.borrow_spacings)
+                for lay in layouts
+            ]
+            del normals, planar
+
     for a in range(3):
         with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):
             lay = layouts[a]
@@ -597,10 +611,15 @@ def observe_cloud(
                 if i1 == i0:
                     tasks.append(ImageTask(None, (0, 0), params, is_slice=True))
                 else:
-                    mask = raster_counts(pix[i0:i1], R) >= params.min_points_px
+                    own = pix[i0:i1]
+                    if borrowed[a] is not None and len(borrowed[a][k]):
+                        n_lent[a] += len(borrowed[a][k])
+                        own = np.concatenate((own, borrowed[a][k]))
+                    mask = raster_counts(own, R) >= params.min_points_px
                     tasks.append(image_task(mask, params, sp, is_slice=True))
                 stage_of.append(f"slices {AXIS_NAMES[a]}")
             del pix
+            borrowed[a] = None
             lay.order = lay.sorted_w = None  # only the positions are needed from here on
             if fit:
                 del ws, uv32
@@ -657,6 +676,8 @@ def observe_cloud(
         meta["slices_auto"] = slices_auto
     if mending:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
+    if lending:
+        meta["points_borrowed"] = {AXIS_NAMES[a]: n_lent[a] for a in range(3)}
     if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)
         from dataclasses import replace
 

@@ -298,6 +298,17 @@ def format_summary(s: dict, title: str = "model") -> str:
         )
     if p.get("sheet_px"):
         lines.append(f"             sheet_px={p['sheet_px']}")
+    if p.get("borrow_spacings"):
+        lent = (s.get("metadata") or {}).get("points_borrowed")
+        lines.append(
+            f"             borrow_spacings={p['borrow_spacings']:g}"
+            + (
+                ": points borrowed along their tangent planes "
+                + ", ".join(f"{k} {v}" for k, v in lent.items())
+                if lent
+                else ""
+            )
+        )
     if p.get("mend_px"):
         mended = (s.get("metadata") or {}).get("slices_mended")
         lines.append(
