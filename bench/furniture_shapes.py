@@ -24,15 +24,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from quality import _box_sdf, sdf_mesh  # (the same box distance and mesher)
 
-def _box(x, lo, hi):
-    c, h = (np.asarray(lo) + hi) / 2, (np.asarray(hi) - lo) / 2
-    q = np.abs(x - c) - h
-    return np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0)
+RES = 320  # marching-cubes resolution of the truths
 
 
 def _union(x, boxes):
-    return np.min([_box(x, lo, hi) for lo, hi in boxes], axis=0)
+    return np.min([_box_sdf(x, lo, hi) for lo, hi in boxes], axis=0)
 
 
 def _turn(f, deg):
@@ -81,8 +79,8 @@ def sdfs() -> dict:
     ]
 
     def cabinet(x):
-        outer = _box(x, (-0.5, -0.4, -0.7), (0.5, 0.4, 0.7))
-        inner = _box(x, (-0.5 + t, -0.4 + t, -0.7 + t), (0.5 - t, 0.4 - t, 0.7 - t))
+        outer = _box_sdf(x, (-0.5, -0.4, -0.7), (0.5, 0.4, 0.7))
+        inner = _box_sdf(x, (-0.5 + t, -0.4 + t, -0.7 + t), (0.5 - t, 0.4 - t, 0.7 - t))
         return np.maximum(outer, -inner)
 
     return {
@@ -97,24 +95,6 @@ def sdfs() -> dict:
     }
 
 
-def mesh_of(sdf, res: int = 320):
-    import trimesh
-    from skimage.measure import marching_cubes
-
-    h = 2.0 / res
-    ax = -1 + (np.arange(res) + 0.5) * h
-    vol = np.empty((res, res, res), np.float32)
-    for i, xv in enumerate(ax):  # plane by plane (memory)
-        X = np.stack(np.meshgrid([xv], ax, ax, indexing="ij"), axis=-1)[0]
-        vol[i] = sdf(X)
-    vol = np.pad(vol, 1, constant_values=1.0)
-    v, f, _, _ = marching_cubes(vol, 0.0, spacing=(h, h, h))
-    m = trimesh.Trimesh(v - 1 - 0.5 * h, f[:, ::-1], process=True)
-    if m.volume < 0:
-        m.invert()
-    return m
-
-
 def main(argv=None) -> int:
     from heldout_shapes import out_dir
 
@@ -122,7 +102,7 @@ def main(argv=None) -> int:
     if out is None:
         return 2
     for name, sdf in sdfs().items():
-        m = mesh_of(sdf)
+        m = sdf_mesh(sdf, RES)
         assert m.is_watertight, name
         m.export(out / f"{name}.ply")
         print(f"{name}: {len(m.faces)} faces, volume {m.volume:.4f}")

@@ -95,20 +95,29 @@ def synthetic_sdf(name):
     return lambda x: np.min([_box_sdf(x, lo, hi) for lo, hi in boxes], axis=0)
 
 
-def synthetic_truth(name, res=256):
+def sdf_mesh(sdf, res=256):
+    """The zero level of ``sdf`` (negative inside) over [-1, 1]^3 at ``res``^3 cell
+    centres, by marching cubes: an outward, watertight trimesh.  Evaluated plane
+    by plane (a 320^3 grid of points at once would take ~800 MB)."""
     import trimesh
     from skimage.measure import marching_cubes
 
-    sdf = synthetic_sdf(name)
     h = 2.0 / res
     ax = -1 + (np.arange(res) + 0.5) * h
-    X = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), axis=-1)
-    vol = np.pad(sdf(X), 1, constant_values=1.0)
+    vol = np.ones((res + 2, res + 2, res + 2))  # padded with outside
+    U, V = np.meshgrid(ax, ax, indexing="ij")
+    for i, x in enumerate(ax):
+        vol[i + 1, 1:-1, 1:-1] = sdf(np.stack([np.full_like(U, x), U, V], axis=-1))
     v, f, _, _ = marching_cubes(vol, 0.0, spacing=(h, h, h))
     m = trimesh.Trimesh(v - 1 - 0.5 * h, f[:, ::-1], process=True)
     if m.volume < 0:
         m.invert()
-    return m, (lambda x: sdf(x) < 0)
+    return m
+
+
+def synthetic_truth(name, res=256):
+    sdf = synthetic_sdf(name)
+    return sdf_mesh(sdf, res), (lambda x: sdf(x) < 0)
 
 
 def load_truths(names, data_dir: Path):
