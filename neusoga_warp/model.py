@@ -111,6 +111,11 @@ class Params:
         "auto"  # hull | intersection | vote | auto (best fit to the points, autoselect)
     )
     simplify_px: float = 0.5  # polygon simplification tolerance, pixels
+    # fit="points": the control polygon's tolerance (px) on chains along a thick part
+    # of the solid, at most half its local half-thickness and a tenth of the ring's
+    # radius, never below the fine one (max(simplify_px, 1 point spacing));
+    # 0 = the fine tolerance everywhere (observe.fit._chain_tolerances)
+    thick_tol_px: float = 0.0
     radius: int | None = None  # closing radius in pixels; None = adaptive
     radius_cap: int = 6  # largest adaptive closing radius, pixels
     min_points_px: int = 1  # points a pixel needs to count as occupied
@@ -190,6 +195,10 @@ class Params:
             (
                 _finite(self.simplify_px) and self.simplify_px >= 0,
                 f"simplify_px must be >= 0, got {self.simplify_px}",
+            ),
+            (
+                _finite(self.thick_tol_px) and 0 <= self.thick_tol_px <= 16,
+                f"thick_tol_px must be in [0, 16] (0: off), got {self.thick_tol_px}",
             ),
             (
                 self.radius is None
@@ -275,7 +284,8 @@ class Params:
         The same holds for ``sheet_px`` and for the outlier filter
         (``outlier_ratio``, with ``outlier_k``): left out when 0, and a file
         without them loads with them at 0.  And ``borrow_spacings``: left out
-        when 0, a file without it loads as 0 (its slices held their slabs' points).
+        when 0, a file without it loads as 0 (its slices held their slabs' points);
+        ``thick_tol_px`` the same (its rings took one tolerance everywhere).
         """
         d = asdict(self)
         if d.get("frame") == "axes":
@@ -290,6 +300,8 @@ class Params:
             del d["outlier_ratio"], d["outlier_k"]
         if d.get("borrow_spacings") == 0:
             del d["borrow_spacings"]
+        if d.get("thick_tol_px") == 0:
+            del d["thick_tol_px"]
         return d
 
 
@@ -551,6 +563,7 @@ class Model:
                 "holes": "fill",
                 "fit_spacing": "global",  # (its rings were fitted to the median spacing)
                 "borrow_spacings": 0.0,  # (its slices held their slabs' points only)
+                "thick_tol_px": 0.0,  # (its rings took one tolerance everywhere)
             }
             # a file without psps_n blended its slices with the sheets' order n
             old["psps_n"] = pd.get("n", Params.n)

@@ -331,3 +331,105 @@ def test_dense_band_is_read_through_the_cap():
     err_cap, _, _ = _cone_fit(cap)
     assert abs(err_dense) < 1.0, err_dense
     assert abs(err_dense - err_cap) < 0.3, (err_dense, err_cap)
+
+
+# -- the coarser tolerance on thick parts (Params.thick_tol_px) ------------------------
+
+
+def test_polygon_keep_takes_one_tolerance_per_chain():
+    from neusoga_warp.observe.simplify import polygon_keep
+
+    rng = np.random.default_rng(21)
+    chains = [np.cumsum(rng.normal(0, 1.0, (int(n), 2)), axis=0) for n in (2, 40, 120, 300, 7)]
+    tols = np.array([0.5, 3.0, 0.7, 2.0, 1.0])
+    together = polygon_keep(chains, tols)
+    for c, t, k in zip(chains, tols, together, strict=True):
+        np.testing.assert_array_equal(k, polygon_keep([c], float(t))[0])
+    # a scalar is every chain's tolerance
+    for k0, k1 in zip(polygon_keep(chains, 1.0), polygon_keep(chains, np.ones(5)), strict=True):
+        np.testing.assert_array_equal(k0, k1)
+
+
+def _disc_fit(r0, n, thick, seed):
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0, 2 * np.pi, n)
+    uv = r0 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    sol = solidify(rasterize(uv, R), radius_cap=6, open_radius_cap=24, chord_factor=2.0)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    return fit_rings(dense, uv, pixel=P, thick_tol_px=thick, solid=sol.mask)
+
+
+def test_thick_tolerance_coarsens_a_large_disc_within_it():
+    fine = _disc_fit(0.4, 3000, 0.0, 3)  # 51 px radius, half-thickness >> 8 px
+    coarse = _disc_fit(0.4, 3000, 2.0, 3)
+    assert len(fine) == len(coarse) == 1
+    # a 2 px tolerance against ~0.5 px: about half the vertices (sqrt(4) fewer)
+    assert len(coarse[0]) < 0.7 * len(fine[0]), (len(coarse[0]), len(fine[0]))
+    err = (np.hypot(*_on_polygon(coarse[0]).T) - 0.4) / P
+    assert np.abs(err).max() < 1.3  # balanced chords: within ~ +-1 px of the circle
+    assert abs(err.mean()) < 0.15
+
+
+def test_thick_tolerance_leaves_small_rings_and_thin_panels_fine():
+    # a 6 px disc: a tenth of its radius is below the fine tolerance
+    small = [_disc_fit(0.047, 400, t, 5) for t in (0.0, 4.0)]
+    np.testing.assert_array_equal(small[0][0], small[1][0])
+    # a panel seen edge-on, thickened to 3 px: its tolerance is at most half its
+    # 1.5 px half-thickness, so the panel keeps its width and its fine polygon's shape
+    rng = np.random.default_rng(10)
+    t = rng.uniform(-0.4, 0.4, 300)
+    uv = np.stack([t, np.full_like(t, 0.1)], axis=1)
+    sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    kw = dict(pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
+    fine = fit_rings(dense, uv, **kw)
+    coarse = fit_rings(dense, uv, thick_tol_px=4.0, **kw)
+    from scipy.spatial import cKDTree
+
+    a, b = _on_polygon(fine[0]), _on_polygon(coarse[0])
+    hausdorff = max(cKDTree(a).query(b)[0].max(), cKDTree(b).query(a)[0].max()) / P
+    assert hausdorff < 0.8, hausdorff  # within the 0.75 px cap (and the fine 0.5 px)
+    np.testing.assert_allclose(np.ptp(coarse[0][:, 1]) / P, 3.0, atol=0.25)
+
+
+@pytest.mark.parametrize("bad", [-0.5, 17.0, float("nan")])
+def test_impossible_thick_tolerance_is_refused(bad):
+    with pytest.raises(NeusogaError, match="thick_tol_px"):
+        Params(thick_tol_px=bad).validate()
+
+
+def test_files_without_thick_tolerance_load_with_it_off():
+    from neusoga_warp.model import Model
+
+    assert "thick_tol_px" not in Params().to_dict()  # off: files as before the key
+    assert Params(thick_tol_px=2.0).to_dict()["thick_tol_px"] == 2.0
+    rng = np.random.default_rng(2)
+    th = rng.uniform(0, 2 * np.pi, 2000)
+    pts = np.stack([np.cos(th), np.sin(th), rng.uniform(-1, 1, 2000)], axis=1)
+    from neusoga_warp.observe import observe_cloud
+
+    m, _ = observe_cloud(pts, Params(raster=64, consensus="vote", thick_tol_px=2.0), workers=1)
+    d = m.to_dict()
+    d["params"].pop("thick_tol_px")
+    assert Model.from_dict(d).params.thick_tol_px == 0.0
+
+
+def test_polygon_bound_is_the_fewest_balanced_vertices():
+    # bench/polygon_bound.py: the fewest vertices of a polygon within +-e of a
+    # circle of radius r; checked against the regular n-gon balanced about the circle
+    import importlib.util
+
+    root = FIXTURES.parents[1]
+    spec = importlib.util.spec_from_file_location("pb", root / "bench" / "polygon_bound.py")
+    pb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pb)
+
+    def deviation(r, n):  # vertices at R, chord midpoints at R cos(pi/n), balanced about r
+        c = np.cos(np.pi / n)
+        big = 2 * r / (1 + c)
+        return max(big - r, r - big * c)
+
+    for r, e in [(100.0, 1.0), (30.0, 0.5), (5.0, 1.5), (60.0, 0.25)]:
+        n = pb.circle_bound(np.array([r]), e)
+        assert deviation(r, n) <= e + 1e-9 < deviation(r, n - 1)
+    assert pb.circle_bound(np.array([100.0, 30.0]), 1.0) == 16 + 9

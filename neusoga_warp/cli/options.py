@@ -45,7 +45,10 @@ PARAM_HELP = {
     "consensus": "final field: hull (Phase I), intersection (the paper), vote, "
     "auto (whichever of vote, intersection and hull fits the points best)",
     "simplify_px": "polygon simplification tolerance, pixels (fit=points: at least "
-    "half the point spacing)",
+    "one point spacing)",
+    "thick_tol_px": "fit=points: the control polygon's coarser tolerance, pixels, on chains "
+    "along a thick part of the solid (at most half its local half-thickness and a tenth of "
+    "the ring's radius; 0: the fine tolerance everywhere)",
     "fit": "rings fitted to the points as control polygons, or the raster contour",
     "corner_deg": "turning angle (degrees) that keeps a fitted vertex as a sharp corner",
     "fit_spacing": "fit=points: the fit's reach and smoothing follow the point spacing "

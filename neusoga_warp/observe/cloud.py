@@ -167,6 +167,7 @@ def trace_rings(
         pixel=params.pixel,
         w=w,
         tol_px=params.simplify_px,
+        thick_tol_px=params.thick_tol_px,
         corner_deg=params.corner_deg,
         local=params.fit_spacing == "local",
         outer=uv is not None and w is None,

@@ -31,7 +31,10 @@ as a short control polygon:
    chain between corners.  The sheet of SPEC 2 evaluates the polygon itself
    (straight edges, corners rounded over ``delta``), so the tolerance bounds
    the distance between the polygon and the fitted curve; the caller chooses
-   it as a fraction of the point spacing.
+   it as a fraction of the point spacing.  A chain along a thick part of the
+   solid may take a coarser one (``thick_tol_px``, `_chain_tolerances`): at
+   most half the solid's local half-thickness there and a tenth of its
+   ring's radius, so a thin wall or a small ring keeps the fine one.
 
 Everything is vectorized per ring (FFT smoothing at every scale from one
 transform, one k-d tree query of all samples of a ring, every gap bridge and
@@ -64,6 +67,12 @@ THIN_PX = 2  # parts thinner than 2 * THIN_PX + 1 px are "thin" (thin_area)
 THIN_SHARE = (0.02, 0.06)
 THIN_DELTA_PX = 1.5
 TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at least)
+#: the coarser tolerance of a chain where the solid is thick (``thick_tol_px``,
+#: `_chain_tolerances`) is at most this fraction of the ring's equivalent radius
+SIZE_FRAC = 0.1
+THICK_FRAC = 0.5  # ... and of the local half-thickness of the solid along the chain
+THICK_STEPS_PX = 8  # the half-thickness is probed 1 .. this many pixels inward
+THICK_QUANTILE = 10.0  # a chain's half-thickness: this percentile of its samples'
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
@@ -544,6 +553,7 @@ def fit_rings(
     pixel: float,
     w: np.ndarray | None = None,
     tol_px: float = 0.5,
+    thick_tol_px: float = 0.0,
     corner_deg: float = 50.0,
     reach_px: float | None = None,
     min_area_px: float = 1.0,
@@ -567,7 +577,13 @@ def fit_rings(
         For a slab: each point's coordinate along the stacking axis minus the
         slice position (plane units); the fit then reads the boundary at w = 0.
     tol_px : float
-        Douglas-Peucker tolerance of the control polygon, pixels.
+        Douglas-Peucker tolerance of the control polygon, pixels (at least one
+        point spacing is used).
+    thick_tol_px : float
+        A coarser tolerance for the chains that describe a thick part of the
+        solid (`_chain_tolerances`: at most half the local half-thickness and
+        `SIZE_FRAC` of the ring's radius, never below the fine one); 0 or
+        anything at most the fine tolerance: the fine one everywhere.
     corner_deg : float
         Turning angle (over +-`CORNER_WINDOW_PX`) above which a vertex is a corner.
     reach_px : float, optional
@@ -672,7 +688,10 @@ def fit_rings(
         for r in rings
     ]
     # Douglas-Peucker on every chain of every ring at once (one pass per level)
-    keep = iter(polygon_keep([f[ch] for f, _, chains in fits for ch in chains], tol))
+    chain_tol = tol
+    if thick_tol_px > tol:
+        chain_tol = _chain_tolerances(fits, thick_tol_px, tol, depth)
+    keep = iter(polygon_keep([f[ch] for f, _, chains in fits for ch in chains], chain_tol))
     out = []
     for r, (fitted, corners, chains) in zip(rings, fits, strict=True):
         at = np.concatenate([ch[next(keep)][:-1] for ch in chains])
@@ -684,6 +703,42 @@ def fit_rings(
             continue
         out.append(np.ascontiguousarray(fr * pixel))
     return out
+
+
+def _chain_tolerances(fits, tol_px: float, floor: float, depth) -> np.ndarray:
+    """One Douglas-Peucker tolerance per chain of ``fits`` (`fit_ring`'s results, in
+    order): ``tol_px``, capped by the size of what the chain describes, never
+    below ``floor`` (the point spacing's tolerance).
+
+    A coarse tolerance suits a large smooth section but would cut a small ring
+    to a triangle and fray a thin wall: each chain's is at most `SIZE_FRAC` of
+    its ring's equivalent radius ``sqrt(|area| / pi)`` and, with ``depth``
+    (the solid's distance transform), `THICK_FRAC` of the solid's local
+    half-thickness along it (the `THICK_QUANTILE` percentile over its samples
+    of the deepest distance 1 .. `THICK_STEPS_PX` pixels inward).
+    """
+    from ..rings import signed_area
+
+    out = []
+    steps = np.arange(1.0, THICK_STEPS_PX + 1e-9)
+    for fitted, _, chains in fits:
+        cap = SIZE_FRAC * math.sqrt(abs(signed_area(fitted)) / math.pi)
+        half = None
+        if depth is not None:
+            sp = _circular_pad(fitted, 1)
+            tan = sp[2:] - sp[:-2]
+            tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
+            nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)  # out of the solid
+            probe = fitted[:, None, :] - steps[None, :, None] * nrm[:, None, :]
+            # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
+            deep = depth(probe.reshape(-1, 2)).reshape(len(fitted), len(steps)).max(axis=1)
+            half = deep - 0.5
+        for ch in chains:
+            c = cap
+            if half is not None:
+                c = min(c, THICK_FRAC * float(np.percentile(half[ch], THICK_QUANTILE)))
+            out.append(max(floor, min(tol_px, c)))
+    return np.asarray(out, dtype=np.float64)
 
 
 def _densify(rings, pixel: float, step_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -60,11 +60,16 @@ def approximate_polygons(chains: list[np.ndarray], tolerance: float) -> list[np.
     ]
 
 
-def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
+def polygon_keep(chains: list[np.ndarray], tolerance) -> list[np.ndarray]:
     """Which points of every chain `approximate_polygons` keeps: (K_i,) bool each
-    (``tolerance > 0``; a caller that needs the kept points' indices, not only them)."""
+    (``tolerance > 0``; a caller that needs the kept points' indices, not only them).
+
+    ``tolerance``: one value for every chain, or one per chain (each chain is
+    simplified within its own, as if alone).
+    """
     if not chains:
         return []
+    tol = np.broadcast_to(np.asarray(tolerance, dtype=np.float64), (len(chains),))
     lens = np.array([len(c) for c in chains], np.int64)
     offs = np.concatenate(([0], np.cumsum(lens)))
     coords = np.concatenate([c.reshape(-1, 2) for c in chains]).astype(
@@ -76,12 +81,13 @@ def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]
     chain[offs[1:][keep] - 1] = True
     starts = offs[:-1][keep]
     ends = offs[1:][keep] - 1
+    tols = tol[keep]  # each pending segment's tolerance (its chain's)
     rows, cols = coords[:, 0].copy(), coords[:, 1].copy()
     while len(starts):
         inner = ends - starts - 1
         has = inner > 0
         if not has.all():
-            starts, ends, inner = starts[has], ends[has], inner[has]
+            starts, ends, inner, tols = starts[has], ends[has], inner[has], tols[has]
             if not len(starts):
                 break
         # every interior point of every pending segment, grouped by segment
@@ -105,7 +111,7 @@ def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]
         sp = seg[perp]
         d[perp] = np.abs(pr[perp] * cos[sp] + pc[perp] * sin[sp] - seg_dist[sp])
         dmax = np.maximum.reduceat(d, first)
-        split = dmax > tolerance
+        split = dmax > tols
         if not split.any():
             break
         # first point of the maximum distance in each segment (np.argmax's choice)
@@ -115,4 +121,5 @@ def polygon_keep(chains: list[np.ndarray], tolerance: float) -> list[np.ndarray]
         chain[new] = True
         starts = np.concatenate((starts[split], new))
         ends = np.concatenate((new, ends[split]))
+        tols = np.concatenate((tols[split], tols[split]))
     return [chain[offs[i] : offs[i + 1]] for i in range(len(chains))]

@@ -271,7 +271,9 @@ def format_summary(s: dict, title: str = "model") -> str:
         f"consensus={p['consensus']}"
     )
     lines.append(
-        f"             simplify_px={_g(p['simplify_px'])} radius="
+        f"             simplify_px={_g(p['simplify_px'])}"
+        + (f" thick_tol_px={_g(p['thick_tol_px'])}" if p.get("thick_tol_px") else "")
+        + " radius="
         f"{'adaptive' if p['radius'] is None else p['radius']} radius_cap={p['radius_cap']} "
         f"min_points_px={p['min_points_px']} open_radius_cap={p.get('open_radius_cap')} "
         f"chord_factor={_g(p.get('chord_factor', 0.0))}"
