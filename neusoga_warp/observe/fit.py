@@ -72,7 +72,7 @@ TOL_SPACINGS = 1.0  # the control polygon's tolerance, in point spacings (at lea
 SIZE_FRAC = 0.1
 THICK_FRAC = 0.5  # ... and of the local half-thickness of the solid along the chain
 THICK_STEPS_PX = 8  # the half-thickness is probed 1 .. this many pixels inward
-THICK_QUANTILE = 10.0  # a chain's half-thickness: this percentile of its samples'
+THICK_QUANTILE = 10.0  # a chain's half-thickness: this percentile over its samples
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
@@ -163,6 +163,16 @@ def _circular_pad(x: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate((x[len(x) - k :], x, x[:k]))
 
 
+def _frame(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents (central differences) and normals ``(t_v, -t_u)`` of a closed ring's
+    samples: the normals point out of the solid (outer rings run counter-clockwise,
+    holes clockwise)."""
+    sp = _circular_pad(c, 1)
+    tan = sp[2:] - sp[:-2]
+    tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
+    return tan, np.stack([tan[:, 1], -tan[:, 0]], axis=1)
+
+
 def _turning(c: np.ndarray, k: int) -> np.ndarray:
     """Turning angle (radians, signed: > 0 turns left) between the chords c[i-k]->c[i]->c[i+k]."""
     p = _circular_pad(c, k)
@@ -225,10 +235,7 @@ def fit_ring(
     c = _resample(ring, STEP_PX)
     m = len(c)
     s = _smooth_periodic(c, SMOOTH_PX / STEP_PX)
-    sp = _circular_pad(s, 1)
-    tan = sp[2:] - sp[:-2]
-    tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
-    nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)
+    tan, nrm = _frame(s)
     fitted = s
     bridged = None
     if tree is not None and len(pts):
@@ -725,10 +732,7 @@ def _chain_tolerances(fits, tol_px: float, floor: float, depth) -> np.ndarray:
         cap = SIZE_FRAC * math.sqrt(abs(signed_area(fitted)) / math.pi)
         half = None
         if depth is not None:
-            sp = _circular_pad(fitted, 1)
-            tan = sp[2:] - sp[:-2]
-            tan /= np.maximum(np.hypot(tan[:, 0], tan[:, 1]), 1e-12)[:, None]
-            nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)  # out of the solid
+            _, nrm = _frame(fitted)  # out of the solid
             probe = fitted[:, None, :] - steps[None, :, None] * nrm[:, None, :]
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             deep = depth(probe.reshape(-1, 2)).reshape(len(fitted), len(steps)).max(axis=1)
