@@ -128,14 +128,20 @@ def test_sphere_model_is_compact_and_smaller_than_its_cloud(tmp_path):
             np.testing.assert_array_equal(k, np.round(k))  # every vertex on the grid
 
 
-def test_thin_panel_keeps_its_width():
-    # a panel seen edge-on: one line of points, thickened to 3 px by observation;
-    # the fit must not pull both sides onto the line (the panel would vanish)
+def _panel():
+    """A panel seen edge-on: one line of points, thickened to 3 px by observation
+    (its points, solid mask and dense traced rings)."""
     rng = np.random.default_rng(10)
     t = rng.uniform(-0.4, 0.4, 300)
     uv = np.stack([t, np.full_like(t, 0.1)], axis=1)
     sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
-    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    return uv, sol, mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+
+
+def test_thin_panel_keeps_its_width():
+    # the fit must not pull both sides of a 3 px panel onto its line of points
+    # (the panel would vanish)
+    uv, sol, dense = _panel()
     kept = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
     width = np.ptp(kept[0][:, 1]) / P
     np.testing.assert_allclose(width, 3.0, atol=0.25)  # the 3 px of sheet_px = 1
@@ -376,11 +382,7 @@ def test_thick_tolerance_leaves_small_rings_and_thin_panels_fine():
     np.testing.assert_array_equal(small[0][0], small[1][0])
     # a panel seen edge-on, thickened to 3 px: its tolerance is at most half its
     # 1.5 px half-thickness, so the panel keeps its width and its fine polygon's shape
-    rng = np.random.default_rng(10)
-    t = rng.uniform(-0.4, 0.4, 300)
-    uv = np.stack([t, np.full_like(t, 0.1)], axis=1)
-    sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
-    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    uv, sol, dense = _panel()
     kw = dict(pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
     fine = fit_rings(dense, uv, **kw)
     coarse = fit_rings(dense, uv, thick_tol_px=4.0, **kw)
