@@ -50,6 +50,55 @@ def test_normals_of_a_wall_sampled_on_both_faces():
     assert np.median(c) > 0.95 and np.percentile(c, 10) > 0.8
 
 
+def _interior_right(q, nrm, axis=0, cos=0.9):
+    """Share of the points away from a plate's rim whose normal is the plate's (x)."""
+    inner = (np.abs(q[:, 1]) < 0.7) & (np.abs(q[:, 2]) < 0.7)
+    return float((np.abs(nrm[inner, axis]) > cos).mean())
+
+
+@pytest.mark.parametrize("n", [2000, 3000, 4000])
+def test_normals_of_a_thick_wall_sampled_on_both_faces(n):
+    # faces 8 px apart, 3-5 px between a face's points: 16 neighbours spread as
+    # far across the wall as along it, and their smallest axis lies in the wall
+    # at half the points (measured: 0.51 / 0.43 / 0.48 of the interior right);
+    # the wider neighbourhoods there find the wall's normal
+    q = _plate(n, thick=8 * PX)
+    alone, _ = tangent.local_normals(q, scales=())
+    nrm, ok = tangent.local_normals(q)
+    assert _interior_right(q, alone) < 0.6  # the case exists
+    assert _interior_right(q, nrm) > 0.9, _interior_right(q, nrm)
+    assert ok.mean() > 0.99
+
+
+def test_wider_neighbourhoods_only_where_the_normal_is_ill_defined():
+    # every 16-neighbourhood of a dense sphere defines its plane: the normals are
+    # exactly those of 16 neighbours alone
+    q = _sphere(6000)
+    a, ok_a = tangent.local_normals(q, scales=())
+    b, ok_b = tangent.local_normals(q)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ok_a, ok_b)
+
+
+def test_a_thick_edge_on_wall_lends_its_band():
+    # the 8 px wall seen edge-on by the z-slices: nearly every point of a slice's
+    # band outside its slab lends a dot, on the wall's two lines
+    q = _plate(3000, seed=2, thick=8 * PX)
+    lay, bor = _borrowed(q, 2)
+    lent, band = 0, 0
+    for k, alpha in enumerate(lay.positions):
+        d = np.abs(q[:, 2] - alpha)
+        inner = np.abs(q[:, 1]) < 0.7
+        band += int(np.sum(inner & (d > lay.half_width) & (d <= 2.0 * lay.spacing)))
+        x = -1 + (bor[k] // R + 0.5) * PX
+        y = -1 + (bor[k] % R + 0.5) * PX
+        lent += int(np.sum(np.abs(y) < 0.7))
+        # each dot on one of the two faces (x = 0 or 8 px), within the shift
+        on = np.minimum(np.abs(x), np.abs(x - 8 * PX))
+        assert on.max(initial=0.0) <= (tangent.TANGENT_SHIFT_PX + 1.0) * PX
+    assert lent > 0.9 * band, (lent, band)
+
+
 def test_a_dot_never_moves_farther_than_the_shift():
     # whatever the normals (an isotropic scatter has none worth the name), a
     # borrowed dot lies within TANGENT_SHIFT_PX (plus a pixel's rounding) of

@@ -18,12 +18,18 @@ The fit (`fit.fit_rings`) still reads the points themselves.
 
 Normals are the smallest principal axis of each point's `NORMAL_K`
 nearest neighbours (no orientation is needed: the move depends on ``n``
-only through ``n_a n_uv / |n_uv|^2``).  No planarity test: on a thin wall
-sampled on both faces every neighbourhood holds both, its smallest principal
-variance is 10-20% of the total (as much as an isotropic scatter of 16
-points), and its smallest axis is still the wall's normal.  What lends
-nothing: a point off its neighbours' plane (`OFF_PLANE_RMS`), one whose
-neighbours are far (`LEND_REACH`), and every point of a cloud of more than
+only through ``n_a n_uv / |n_uv|^2``), or of more of them where that axis
+is ill-defined.  On a thin wall sampled on both faces every neighbourhood
+holds both; where the wall is as thick as 16 neighbours are wide (8 px at
+10^4 points on a bin of 1.2 x 0.8 x 1), the spread across the wall is as
+large as along it, the smallest axis lies in the wall at half its points,
+and those points' dots were lent to the wrong slices or not at all.  Where
+the smallest principal variance is more than `AMBIGUOUS` of the middle one,
+the normal comes from whichever of `NORMAL_SCALES` neighbours defines it
+best (the smallest such share): the furniture's walls then get the right
+normal at 84-89% of their points instead of 45-52%.  What lends nothing: a
+point off its neighbours' plane (`OFF_PLANE_RMS`), one whose neighbours are
+far (`LEND_REACH`), and every point of a cloud of more than
 `TANGENT_MAX_POINTS`.
 """
 
@@ -34,8 +40,15 @@ import numpy as np
 #: a lent point joins a slice only where its move along its tangent plane onto the
 #: slice plane is at most this, px
 TANGENT_SHIFT_PX = 1.5
-#: neighbours of a point's local plane
+#: neighbours of a point's local plane (and the stray tests' scale)
 NORMAL_K = 16
+#: where that plane's normal is ill-defined, the neighbourhoods tried (`local_normals`;
+#: the bin's walls, right at 16 / 32 / 64 neighbours alone: 45% / 89% / 91%
+#: of their points; a chair's 6 px legs and seat: 84% / 67% / 75%)
+NORMAL_SCALES = (16, 32, 64)
+#: a normal is ill-defined (`local_normals` tries the wider scales) where the smallest
+#: principal variance of its neighbourhood is more than this share of the middle one
+AMBIGUOUS = 0.15
 #: a point lends only if its NORMAL_K-th neighbour is at most this many times
 #: the cloud's median distance to it (a stray in empty space has no plane; the
 #: sparse end of a 1:10 density ramp is ~3x the median)
@@ -51,9 +64,10 @@ OFF_PLANE_FLOOR = 1e-3
 TANGENT_MAX_POINTS = 20_000
 
 
-def smallest_eigenvectors(c: np.ndarray, values: bool = False):
+def smallest_eigenvectors(c: np.ndarray, values: bool = False, middle: bool = False):
     """(n, 3) unit eigenvectors of the smallest eigenvalue of symmetric (n, 3, 3) ``c``
-    (with ``values``, also the (n,) eigenvalues).
+    (with ``values``, also the (n,) eigenvalues; with ``middle`` as well, the
+    (n,) middle eigenvalues after them).
 
     Closed form (the trigonometric solution of the characteristic cubic, then
     the largest cross product of two rows of ``c - lambda I``): 0.05 s
@@ -74,6 +88,8 @@ def smallest_eigenvectors(c: np.ndarray, values: bool = False):
     r = (ba * (bb_ * bd - bg * bg) - be * (be * bd - bg * bf) + bf * (be * bg - bb_ * bf)) / 2.0
     phi = np.arccos(np.clip(r, -1.0, 1.0)) / 3.0
     lam = m + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)  # the smallest root
+    if middle:  # the three roots sum to the trace; the largest is at phi
+        mid = np.maximum(3.0 * m - lam - (m + 2.0 * p * np.cos(phi)), 0.0)
     r0 = np.stack([a - lam, e, f], axis=1)
     r1 = np.stack([e, b - lam, g], axis=1)
     r2 = np.stack([f, g, d - lam], axis=1)
@@ -85,12 +101,65 @@ def smallest_eigenvectors(c: np.ndarray, values: bool = False):
     out = np.zeros_like(v)
     ok = n > 0
     out[ok] = v[ok] / n[ok, None]
+    if middle:
+        return out, np.maximum(lam, 0.0), mid
     return (out, np.maximum(lam, 0.0)) if values else out
 
 
-def local_normals(q: np.ndarray, k: int = NORMAL_K, threads: int = 1):
+def _plane_sums(q32: np.ndarray, rows: np.ndarray, idx: np.ndarray) -> tuple:
+    """Per row: the sum of its neighbours' offsets from it (3 columns) and of their
+    six products (xx, yy, zz, xy, xz, yz), float64; ``idx``: (len(rows), k)."""
+    x, y, z = (q32[:, a].take(idx) - q32[rows, a, None] for a in range(3))
+    s1 = [c.sum(axis=1, dtype=np.float64) for c in (x, y, z)]
+    pairs = ((x, x), (y, y), (z, z), (x, y), (x, z), (y, z))
+    s2 = [(c * d).sum(axis=1, dtype=np.float64) for c, d in pairs]
+    return s1, s2
+
+
+def _plane(s1: list, s2: list, k: int) -> tuple:
+    """(normal, smallest variance, middle variance, mean offset, covariance) of the
+    principal plane of ``k`` neighbours from their `_plane_sums`."""
+    mean = np.stack(s1, axis=1) / k
+    xx, yy, zz, xy, xz, yz = s2
+    cov = np.empty((len(mean), 3, 3))
+    cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = xx, yy, zz
+    cov[:, 0, 1] = cov[:, 1, 0] = xy
+    cov[:, 0, 2] = cov[:, 2, 0] = xz
+    cov[:, 1, 2] = cov[:, 2, 1] = yz
+    cov -= k * np.einsum("ni,nj->nij", mean, mean)
+    nrm, lam, mid = smallest_eigenvectors(cov, values=True, middle=True)
+    return nrm, lam, mid, mean, cov
+
+
+def _lends(normals, lam, mean, cov, dist, k: int) -> np.ndarray:
+    """(n,) bool: the point may lend, by its ``k`` nearest neighbours' plane."""
+    ok = (np.einsum("nii->n", cov) > 0) & (np.abs(normals).sum(axis=1) > 0)
+    # a point off its neighbours' plane (a stray beside a surface, which the
+    # outlier filter cannot tell from it) lends nothing: its offset along the
+    # normal against the neighbourhood's rms offset (``mean``: the neighbours'
+    # mean offset from the point)
+    off = np.abs(np.einsum("ni,ni->n", mean, normals))
+    rms = np.sqrt(lam / k)
+    ok &= off <= np.maximum(OFF_PLANE_RMS * rms, OFF_PLANE_FLOOR)
+    # a stray the outlier filter kept lends nothing: its neighbours are far
+    reach = dist[:, -1]
+    ok &= reach <= LEND_REACH * np.median(reach)
+    return ok
+
+
+def local_normals(
+    q: np.ndarray, k: int = NORMAL_K, threads: int = 1, scales: tuple = NORMAL_SCALES
+):
     """(n, 3) unit normals of the points' local planes and (n,) bool: defined (the
-    neighbours are not all at one spot)."""
+    neighbours are not all at one spot).
+
+    A point's plane is the principal plane of its ``k`` nearest neighbours,
+    unless that plane's normal is ill-defined (its smallest principal variance
+    more than `AMBIGUOUS` of the middle one: on a thin wall sampled on both
+    faces, both faces are in the neighbourhood); then of the ``s`` nearest
+    for the ``s`` in ``scales`` (and ``k``) whose normal is best defined
+    (the smallest such share).  ``k`` is also the scale of the stray tests.
+    """
     from scipy.spatial import cKDTree
 
     n = len(q)
@@ -98,22 +167,30 @@ def local_normals(q: np.ndarray, k: int = NORMAL_K, threads: int = 1):
     if k < 4:
         return np.zeros((n, 3)), np.zeros(n, bool)
     tree = cKDTree(q)
-    dist, idx = tree.query(q, k=k, workers=max(1, int(threads)))
-    nb = q.astype(np.float32)[idx]  # (n, k, 3)
-    mean = nb.mean(axis=1)
-    nb -= mean[:, None, :]
-    cov = np.einsum("nki,nkj->nij", nb, nb).astype(np.float64)
-    normals, lam = smallest_eigenvectors(cov, values=True)
-    ok = (np.einsum("nii->n", cov) > 0) & (np.abs(normals).sum(axis=1) > 0)
-    # a point off its neighbours' plane (a stray beside a surface, which the
-    # outlier filter cannot tell from it) lends nothing: its offset along the
-    # normal against the neighbourhood's rms offset
-    off = np.abs(np.einsum("ni,ni->n", q - mean, normals))
-    rms = np.sqrt(lam / k)
-    ok &= off <= np.maximum(OFF_PLANE_RMS * rms, OFF_PLANE_FLOOR)
-    # a stray the outlier filter kept lends nothing: its neighbours are far
-    reach = dist[:, -1]
-    ok &= reach <= LEND_REACH * np.median(reach)
+    workers = max(1, int(threads))
+    dist, idx = tree.query(q, k=k, workers=workers)
+    q32 = q.astype(np.float32)  # offsets from the point itself: float32 loses nothing
+    s1, s2 = _plane_sums(q32, np.arange(n), idx)
+    normals, lam, mid, mean, cov = _plane(s1, s2, k)
+    ok = _lends(normals, lam, mean, cov, dist, k)
+    score = lam / np.maximum(mid, 1e-300)
+    wider = tuple(sorted({min(int(s), n) for s in scales if s > k}))
+    redo = np.flatnonzero(score > AMBIGUOUS)
+    if wider and len(redo):
+        _, far = tree.query(q[redo], k=wider[-1], workers=workers)
+        t1, t2 = [c[redo] for c in s1], [c[redo] for c in s2]
+        best = [score[redo], normals[redo]]
+        done = k
+        for s in wider:  # running sums: the neighbours k..s added to those before
+            d1, d2 = _plane_sums(q32, redo, far[:, done:s])
+            t1 = [a + b for a, b in zip(t1, d1, strict=True)]
+            t2 = [a + b for a, b in zip(t2, d2, strict=True)]
+            done = s
+            nrm, la, mi, _, _ = _plane(t1, t2, s)
+            sc = la / np.maximum(mi, 1e-300)
+            take = sc < best[0]
+            best[0][take], best[1][take] = sc[take], nrm[take]
+        normals[redo] = best[1]
     return normals, ok
 
 
