@@ -123,3 +123,113 @@ def test_old_files_read_as_fill(tmp_path):
     assert m.params.holes == "fill"
     with pytest.raises(Exception, match="holes must be one of"):
         Params(holes="parity").validate()
+
+
+def _noisy_circle(img, c, r, step_px, sigma_px, seed):
+    """Dots along a circle, each moved radially by N(0, sigma_px)."""
+    rng = np.random.default_rng(seed)
+    n = int(2 * np.pi * r / step_px)
+    t = rng.uniform(0, 2 * np.pi, n)
+    rr = r + rng.normal(0.0, sigma_px, n) if sigma_px else np.full(n, float(r))
+    i, j = np.round(c[0] + rr * np.cos(t)), np.round(c[1] + rr * np.sin(t))
+    img[i.astype(int), j.astype(int)] = True
+    return img
+
+
+def test_inside_of_a_thin_closed_wall_is_a_hole():
+    # a cabinet's section: two dotted faces 8 px apart, a dot every ~3.5 px each (at
+    # random): the closing merges their bands, and the region they enclose is the
+    # wall's inside, not solid
+    dots = np.zeros((200, 200), bool)
+    _noisy_circle(dots, (100, 100), 70, 3.5, 0.0, 0)
+    _noisy_circle(dots, (100, 100), 62, 3.5, 0.0, 1)
+    sol, out = closed(dots)
+    assert sol.mask[100, 100]  # the closing and the filling made it solid
+    ii, jj = np.indices(dots.shape)
+    rho = np.hypot(ii - 100, jj - 100)
+    assert out[rho < 59].mean() < 0.01  # the inside: open
+    wall = (rho >= 63) & (rho <= 69)
+    kept = out[wall].sum() / sol.mask[wall].sum()
+    assert kept > 0.8, kept  # the wall: as the closing made it (measured 0.87)
+    assert not (out & ~sol.mask).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_noisy_single_boundary_stays_solid(seed):
+    # one dotted boundary smeared radially (sigma 2.2 px, the noise table's Gaussian
+    # at R = 256): dots all across its band, no empty middle: solid inside
+    dots = _noisy_circle(np.zeros((200, 200), bool), (100, 100), 70, 1.2, 2.2, seed)
+    sol, out = closed(dots)
+    np.testing.assert_array_equal(out, sol.mask)
+
+
+def test_a_grazing_band_of_dots_stays_solid():
+    # a slab across a sloped surface: its dots fill an annulus 10 px wide (one
+    # surface), the section inside is solid
+    rng = np.random.default_rng(4)
+    n = 900
+    rho = np.sqrt(rng.uniform(60.0**2, 70.0**2, n))
+    t = rng.uniform(0, 2 * np.pi, n)
+    dots = np.zeros((200, 200), bool)
+    i, j = np.round(100 + rho * np.cos(t)), np.round(100 + rho * np.sin(t))
+    dots[i.astype(int), j.astype(int)] = True
+    sol, out = closed(dots)
+    assert sol.mask[100, 100]
+    np.testing.assert_array_equal(out, sol.mask)
+
+
+def _box_surface(rng, lo, hi, n):
+    """n points uniform on the surface of the box [lo, hi]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    size = hi - lo
+    faces = [(a, s) for a in range(3) for s in (0, 1)]
+    area = np.array([np.prod(np.delete(size, a)) for a, _ in faces])
+    pick = rng.choice(len(faces), n, p=area / area.sum())
+    p = lo + rng.uniform(size=(n, 3)) * size
+    for k, (a, s) in enumerate(faces):
+        p[pick == k, a] = hi[a] if s else lo[a]
+    return p
+
+
+def _cavity_inside(model, axis, lo, hi, lim=0.5):
+    """Mean over a stack's slices within ``lim`` (world) of the centre of the share of
+    the points of the box ``[lo, hi]`` (world, across the slices) its sheet calls inside."""
+    from neusoga_warp.reference.psps import PLANE_AXES
+    from neusoga_warp.reference.sheet import sheet_field
+
+    st = model.stacks[axis]
+    u, v = PLANE_AXES[axis]
+    g = np.linspace(0.0, 1.0, 15)
+    uu, vv = np.meshgrid(lo[u] + g * (hi[u] - lo[u]), lo[v] + g * (hi[v] - lo[v]))
+    world = np.zeros((uu.size, 3))
+    world[:, u], world[:, v] = uu.ravel(), vv.ravel()
+    uv = model.to_normalized(world)[:, [u, v]]
+    shares = []
+    for alpha, sheet in zip(st.positions, st.sheets, strict=True):
+        w = alpha * model.scale + model.center[axis]  # the slice's world position
+        if abs(w) > lim or sheet.empty:
+            continue
+        f = sheet_field(sheet.rings, uv, delta=model.params.delta, n=model.params.n)
+        shares.append(float(np.mean(f > 0.5)))
+    return float(np.mean(shares))
+
+
+def test_a_closed_thin_walled_box_keeps_its_cavity(monkeypatch):
+    # a cabinet: a box whose walls are 0.04 thick (~7 px at R = 256 in the model's
+    # frame), sampled inside and out, 10^4 points: the z-sections are rectangular
+    # annuli; the closing merges each wall's two faces, the wall test opens the inside
+    import neusoga_warp.observe.nesting as nesting
+
+    rng = np.random.default_rng(0)
+    lo, hi, t = np.array([-0.5, -0.4, -0.7]), np.array([0.5, 0.4, 0.7]), 0.04
+    outer = _box_surface(rng, lo, hi, 5400)
+    inner = _box_surface(rng, lo + t, hi - t, 4600)
+    q = np.concatenate([outer, inner])
+    m, _ = observe_cloud(q, Params(), workers=1)
+    monkeypatch.setattr(nesting, "WALL_MIN_PX", 10**4)  # the wall test off
+    m_off, _ = observe_cloud(q, Params(), workers=1)
+    # the middle of the cavity, in the middle z-sections
+    c_lo, c_hi = np.array([-0.35, -0.25, 0.0]), np.array([0.35, 0.25, 0.0])
+    on, off = _cavity_inside(m, 2, c_lo, c_hi), _cavity_inside(m_off, 2, c_lo, c_hi)
+    assert off > 0.95, off  # filled, as before
+    assert on < 0.2, on  # measured: 0.05 (off: 1.0)

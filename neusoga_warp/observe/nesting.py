@@ -17,7 +17,9 @@ region inside a band that lies inside an inside region is outside again
 (depth 2), and so on.  `nested_holes` returns the background regions of
 even depth >= 2: the holes that `fill_holes` filled.  Where two boundaries
 come closer than the closing radius their bands merge and the region between
-them is lost; there nothing changes (a thin wall keeps being filled as today).
+them is lost.  A region enclosed by such a merged band is still a hole when
+the band holds two faces (`_inside_a_wall`: a closed thin wall sampled on
+both faces, a cabinet's sides around its cavity).
 
 Connectivity: bands 8-connected, background 4-connected (the pair that keeps
 planar nesting consistent; `fill_holes` labels the background 4-connected).
@@ -93,10 +95,17 @@ def nested_holes(
     near = dilate_disk(None if dist2 is not None else np.asarray(dots, bool), r, dist2)
     band, nf = ndimage.label(solid & near, structure=_EIGHT)
     out = np.zeros(solid.shape, dtype=bool)
-    if nf < 2:  # depth 2 needs a band inside a region inside the solid
-        return (out, False) if with_grow else out
     free, nb = ndimage.label(solid & ~near, structure=_CROSS)
     rim = _rim(solid)
+    if nf < 2 or nb < 2:
+        # no band inside a region inside the solid: every region enclosed has depth 1,
+        # a hole only inside a thin wall (`_inside_a_wall`)
+        if nb >= 1:
+            wall = _inside_a_wall(dots, dist2, solid, free, np.ones(nb + 1, int), rim, r)
+            if wall.any():
+                return (wall[free], True) if with_grow else wall[free]
+        if nf < 2:
+            return (out, False) if with_grow else out
     bo = _labels_on(band, rim)  # bands touching the outside
 
     def grow() -> bool:
@@ -143,6 +152,7 @@ def nested_holes(
         level = {h for h in nxt if depth[h] < 0}
         d += 1
     even = (depth >= 2) & (depth % 2 == 0)
+    even |= _inside_a_wall(dots, dist2, solid, free, depth, rim, r)
     if even.any():
         area = np.bincount(free.ravel(), minlength=nb + 1)
         even &= area >= min_area_px
@@ -150,6 +160,81 @@ def nested_holes(
     if not even.any():
         return (out, grow()) if with_grow else out
     return (even[free], True) if with_grow else even[free]
+
+
+#: `_inside_a_wall`: a region enclosed by one merged band is a hole when the band
+#: holds two boundaries: the region's rim lies at least this far (px) beyond the
+#: closing radius from the outside ...
+WALL_MIN_PX = 4
+#: ... along this share of it (a gap in the outer face lets the outside in) ...
+WALL_DEEP_SHARE = 0.6
+#: ... touching the outside directly (through gaps in both faces) at most this many
+#: px of its rim ...
+WALL_LEAK_PX = 8
+#: ... of at least this area, px (a face-on slice's dots leave small dot-free pockets
+#: between them, some of them as deep) ...
+WALL_MIN_AREA_PX = 400
+#: ... the dots along the region lie ``W`` px from the outside (their median), and
+#: the dots between it and the outside are at most this many per dot along the
+#: outside in the middle ``(0.3 W, 0.7 W)`` (two dotted faces: an empty middle;
+#: a noisy single boundary, or a slab grazing a sloped surface: dots across)
+WALL_MID_SHARE = 0.25
+#: ... with at least this many dots along the region and along the outside, and
+#: this share of those along the region within ``W / 2`` of ``W`` (one face)
+WALL_MIN_DOTS = 8
+WALL_FACE_SHARE = 0.6
+
+
+def _inside_a_wall(dots, dist2, solid, free, depth, rim, r: int) -> np.ndarray:
+    """(nb + 1,) bool: the depth-1 regions of ``free`` that lie inside a thin wall
+    (``rim``: `_rim` of ``solid``; ``r``: the closing radius).
+
+    A closed thin wall sampled on both faces (a cabinet's sides around its
+    cavity, a bin's z-sections) is two dotted boundaries closer than the
+    closing bridges: their bands merge, and the region they enclose has depth
+    1 (inside).  It is the wall's inside, a hole, when the band around it is
+    wider than one boundary's (its rim lies ``r + WALL_MIN_PX`` or more from the
+    outside), the dots along it lie at one depth from the outside (one face,
+    `WALL_FACE_SHARE`) and the dots across the band form two faces with an
+    empty middle (`WALL_MID_SHARE`).
+    """
+    from .solidify import _morph, sq_edt
+
+    out = np.zeros(len(depth), dtype=bool)
+    area = np.bincount(free.ravel(), minlength=len(depth))
+    cand = np.flatnonzero((depth == 1) & (area >= WALL_MIN_AREA_PX))
+    cand = cand[cand > 0]
+    if not len(cand):
+        return out
+    if dots is None:
+        dots = dist2 == 0
+    dots = np.asarray(dots, dtype=bool)
+    d_out = np.sqrt(sq_edt(solid))  # to the outside of the solid
+    leak = np.bincount(free[rim], minlength=len(depth))  # rim pixels on the outside
+    for g in cand:
+        if leak[g] > WALL_LEAK_PX:
+            continue
+        reg = free == g
+        edge = reg & ~_morph(reg, [1, 0], erode=True, border=True)
+        if np.mean(d_out[edge] >= r + WALL_MIN_PX) < WALL_DEEP_SHARE:
+            continue
+        d_reg = np.sqrt(sq_edt(~reg))  # to the region
+        inner = d_out[dots & (d_reg <= r + 2)]
+        if len(inner) < WALL_MIN_DOTS:
+            continue
+        w = float(np.median(inner))
+        if w < WALL_MIN_PX:
+            continue
+        # one face along the region: its dots all about w from the outside (a solid
+        # section's own boundary, holes or strays among them, spread from 0 on)
+        if np.mean(np.abs(inner - w) <= 0.5 * w) < WALL_FACE_SHARE:
+            continue
+        across = d_out[dots & (d_reg <= r + w + 4)]
+        n_out = np.count_nonzero(across <= 0.3 * w)
+        n_mid = np.count_nonzero((across > 0.3 * w) & (across < 0.7 * w))
+        if n_out >= WALL_MIN_DOTS and n_mid <= WALL_MID_SHARE * n_out:
+            out[g] = True
+    return out
 
 
 def cut_nested_holes(
