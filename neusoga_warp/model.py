@@ -149,6 +149,10 @@ class Params:
     # is at most observe.tangent.TANGENT_SHIFT_PX (an edge-on wall's dotted line
     # fills in; observe.tangent); 0 = off, the slab's own points only (SPEC 6.3)
     borrow_spacings: float = 2.0
+    # a slice gains the gaps (within this many pixels of its solid) that the nearest
+    # slices of the other two stacks both hold solid, where they join two of its parts
+    # or close a large loop (a thin wall seen edge-on; observe.cross); 0 = off
+    cross_px: int = 12
 
     @property
     def pixel(self) -> float:
@@ -227,6 +231,10 @@ class Params:
                 f"sheet_px must be an integer in 0..8 (0: off), got {self.sheet_px}",
             ),
             (
+                isinstance(self.cross_px, (int, np.integer)) and 0 <= self.cross_px <= 64,
+                f"cross_px must be an integer in 0..64 (0: off), got {self.cross_px}",
+            ),
+            (
                 isinstance(self.mend_px, (int, np.integer)) and 0 <= self.mend_px <= 16,
                 f"mend_px must be an integer in 0..16 (0: off), got {self.mend_px}",
             ),
@@ -302,6 +310,8 @@ class Params:
             del d["borrow_spacings"]
         if d.get("thick_tol_px") == 0:
             del d["thick_tol_px"]
+        if d.get("cross_px") == 0:
+            del d["cross_px"]
         return d
 
 
@@ -564,6 +574,7 @@ class Model:
                 "fit_spacing": "global",  # (its rings were fitted to the median spacing)
                 "borrow_spacings": 0.0,  # (its slices held their slabs' points only)
                 "thick_tol_px": 0.0,  # (its rings took one tolerance everywhere)
+                "cross_px": 0,  # (its slices were not bridged across the stacks)
             }
             # a file without psps_n blended its slices with the sheets' order n
             old["psps_n"] = pd.get("n", Params.n)

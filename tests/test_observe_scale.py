@@ -68,16 +68,18 @@ def test_workers_bit_identical():
     assert serial.metadata["slices_mended"] == pooled.metadata["slices_mended"]
 
 
-def test_chunked_pool_matches_serial(monkeypatch, tmp_path):
-    """Runs of 2-4 slices per pool task, mended across the seams between runs: the
-    same model file as one process observing each stack in one run."""
+@pytest.mark.parametrize("cross_px", [0, 12])
+def test_chunked_pool_matches_serial(monkeypatch, tmp_path, cross_px):
+    """Runs of 2-4 slices per pool task, mended across the seams between runs (or,
+    bridged across the stacks, each run bridging its neighbours too): the same model
+    file as one process observing each stack in one run."""
     import neusoga_warp.observe.cloud as cloud
     from neusoga_warp.model import Params, save_model
 
     pts, _ = SHAPES["box"](1500, np.random.default_rng(1234))
     # without the borrowed dots (observe.tangent), which close most of what the
     # mending would: here the mending across the seams is what is tested
-    params = Params(raster=128, borrow_spacings=0.0)
+    params = Params(raster=128, borrow_spacings=0.0, cross_px=cross_px)
     monkeypatch.setattr(cloud, "CHUNK_SLICES", 3)
     files = []
     for workers in (1, 2):
@@ -85,6 +87,8 @@ def test_chunked_pool_matches_serial(monkeypatch, tmp_path):
         files.append(tmp_path / f"w{workers}.json")
         save_model(model, files[-1])
     assert sum(model.metadata["slices_mended"].values()) > 10  # mending is exercised
+    if cross_px:
+        assert sum(model.metadata["slices_bridged"].values()) > 0  # and so is bridging
     assert [len(st.sheets) for st in model.stacks] == [28, 19, 14]  # 9, 6 and 5 runs
     assert files[0].read_bytes() == files[1].read_bytes()
 
@@ -102,18 +106,39 @@ def _failing_seam(b, solids):
     raise RuntimeError(f"mending slice {b} failed")
 
 
+def _failing_solid(a, b):
+    if a <= 7 < b:
+        raise ValueError("observing image 7 failed")
+    return _ORIGINAL["solid"](a, b)
+
+
+def _failing_bridge(*args):
+    raise RuntimeError("bridging slice failed")
+
+
 def test_pool_task_error_reaches_the_caller(monkeypatch):
     """A task that fails in a worker raises its error in the caller (the rest of
-    the queue is dropped): a run of slices, and a seam between two runs."""
+    the queue is dropped): a run of slices, and a seam between two runs; with the
+    slices bridged across the stacks (`run_bridged`), either pass."""
     import neusoga_warp.observe.cloud as cloud
+    from neusoga_warp.model import Params
 
     rng = np.random.default_rng(1234)
     pts, _ = SHAPES["torus"](3000, rng)
+    plain = Params(cross_px=0)
     _ORIGINAL["chunk"] = cloud._chunk_task
     monkeypatch.setattr(cloud, "_chunk_task", _failing_chunk)
     with pytest.raises(ValueError, match="image 7"):
-        build_model(pts, workers=2)
+        build_model(pts, plain, workers=2)
     monkeypatch.setattr(cloud, "_chunk_task", _ORIGINAL["chunk"])
     monkeypatch.setattr(cloud, "_seam_task", _failing_seam)
     with pytest.raises(RuntimeError, match="mending slice"):
+        build_model(pts, plain, workers=2)
+    _ORIGINAL["solid"] = cloud._solid_task
+    monkeypatch.setattr(cloud, "_solid_task", _failing_solid)
+    with pytest.raises(ValueError, match="image 7"):
+        build_model(pts, workers=2)
+    monkeypatch.setattr(cloud, "_solid_task", _ORIGINAL["solid"])
+    monkeypatch.setattr(cloud, "_bridge_task", _failing_bridge)
+    with pytest.raises(RuntimeError, match="bridging slice"):
         build_model(pts, workers=2)

@@ -81,7 +81,8 @@ class ImageResult:
     area and the part of it thinner than the auto delta could keep
     (`fit.thin_area`), pixels; else None.
     ``mended``, ``mend_s``: for a slice traced by `mend_slice`, whether its
-    neighbours mended it and the seconds that took.
+    neighbours mended it and the seconds that took; ``bridged``, ``bridge_s``
+    the same for the bridging across the stacks (`run_bridged`).
     """
 
     sheet: Sheet | None
@@ -92,6 +93,8 @@ class ImageResult:
     thin: tuple[int, int] | None = None
     mended: bool = False
     mend_s: float = 0.0
+    bridged: bool = False
+    bridge_s: float = 0.0
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -407,7 +410,7 @@ def _pool(workers: int, tasks: list):
     return pool
 
 
-def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=()):
+def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=(), stacks=None):
     """The final `ImageResult` of every task, in order; a process pool when workers > 1.
 
     ``groups``: ``(start, count)`` of each slice stack in ``tasks``.  Those
@@ -420,9 +423,15 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
     out largest first, the seams as they become ready, so both workers stay
     busy to the end; the results do not depend on the order, the runs or the
     number of workers.
+
+    With ``Params.cross_px`` > 0 the slices are bridged across the stacks
+    between solidifying and tracing (`run_bridged`; ``stacks``: each stack's
+    slice positions and spacing).
     """
     n = len(tasks)
     results: list = [None] * n
+    if groups and tasks[0].params.cross_px > 0:
+        return run_bridged(tasks, workers, progress, groups, stacks)
     chunks = _chunks(tasks, groups, workers)
     pool = _pool(workers, tasks) if workers > 1 and len(chunks) > 1 else None
     if pool is None:
@@ -466,6 +475,145 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)  # a task failed: drop the rest
             raise
+    for r in results:
+        r.solid = None
+    return results
+
+
+def _solid_task(a: int, b: int) -> list[ImageResult]:
+    return [observe_image(t, trace=False) for t in _TASKS[a:b]]
+
+
+#: what the second pool of `run_bridged` inherits: (every stack's solids as a (K, R, R)
+#: volume, each stack's (positions, spacing), each slice's bit-packed solid, groups)
+_BRIDGE: tuple | None = None
+
+
+def _bridged_solid(j: int, a: int, k: int):
+    """Slice ``k`` of stack ``a`` (task ``j``): its bit-packed solid once bridged across
+    the stacks (`cross.bridge_slice`), or as solidified where nothing was bridged."""
+    from . import cross
+
+    vols, stacks, solids, _ = _BRIDGE
+    packed = solids[j]
+    if packed is None:
+        return None
+    params = _TASKS[j].params
+    R = params.raster
+    reach = float(params.cross_px)
+    _, (h, w), (i0, j0) = packed
+    g = int(np.ceil(reach)) + 2  # a candidate crossing the frame holds a pixel beyond reach
+    box = (max(i0 - g, 0), min(i0 + h + g, R), max(j0 - g, 0), min(j0 + w + g, R))
+    own = vols[a][k][box[0] : box[1], box[2] : box[3]]
+    others = cross.others_agree(
+        vols, [p for p, _ in stacks], [s for _, s in stacks], R, a, k, box=box
+    )
+    new = cross.bridge_slice(own, others, reach)
+    if new is None:
+        return packed
+    return (np.packbits(new), new.shape, (box[0], box[2]))
+
+
+def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int):
+    """Slices ``a .. b - 1`` of the stack ``stack`` (tasks ``lo .. hi - 1``): bridged, then
+    mended from their (bridged) neighbours and traced: `mend_slice`'s tuples, each
+    with whether the slice was bridged and the seconds that took (the slices just
+    outside the run, bridged here for the mending, count with the run's ends)."""
+    solids, took = {}, {}
+    for j in range(max(a - 1, lo), min(b + 1, hi)):
+        t0 = time.perf_counter()
+        solids[j] = _bridged_solid(j, stack, j - lo)
+        took[min(max(j, a), b - 1)] = took.get(min(max(j, a), b - 1), 0.0) + (
+            time.perf_counter() - t0
+        )
+    before = _BRIDGE[2]
+    out = []
+    for j in range(a, b):
+        res = mend_slice(_TASKS[j], solids.get(j - 1), solids[j], solids.get(j + 1))
+        out.append((*res, solids[j] is not before[j], took.get(j, 0.0)))
+    return out
+
+
+def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
+    """`run_images` with the slices bridged across the stacks (`cross.bridge_slice`).
+
+    Two passes, each over a process pool: every image is solidified (the
+    views traced as well); then, with every stack's solids at hand, each slice
+    is bridged where the other two stacks agree, mended from its bridged
+    neighbours and traced, a run of neighbouring slices per task (the two
+    slices around a run are bridged by both tasks that need them: the same
+    pure function of the solids).  A result's ``bridged`` says whether the
+    slice gained pixels.  The same results for any number of workers.
+    """
+    global _BRIDGE, _TASKS
+    n = len(tasks)
+    in_stack = np.zeros(n, bool)
+    runs = []
+    for s, (start, count) in enumerate(groups):
+        in_stack[start : start + count] = True
+        m = max(1, round(count / CHUNK_SLICES)) if workers > 1 else 1
+        cuts = start + (np.arange(m + 1) * count) // m
+        runs += [
+            (int(a), int(b), start, start + count, s)
+            for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True)
+            if b > a
+        ]
+    singles = [(j, j + 1, None) for j in np.flatnonzero(~in_stack).tolist()]
+    size = np.cumsum([0] + [t.crop.size if t.crop is not None else 0 for t in tasks])
+    runs.sort(key=lambda r: (-int(size[r[1]] - size[r[0]]), r[0]))
+
+    def each(pool, jobs):
+        """[fn(*args) for fn, args in jobs], all submitted before any is awaited."""
+        if pool is None:
+            return [fn(*args) for fn, args in jobs]
+        futs = [pool.submit(fn, *args) for fn, args in jobs]
+        try:
+            return [f.result() for f in futs]
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # a task failed: drop the rest
+            raise
+
+    results: list = [None] * n
+    _TASKS = tasks  # (this process: workers = 1, or no fork)
+    pool = _pool(workers, tasks) if workers > 1 else None
+    try:
+        first = each(
+            pool,
+            [(_chunk_task, job) for job in singles] + [(_solid_task, (a, b)) for a, b, *_ in runs],
+        )
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    for (a, b, *_), res in zip(singles + runs, first, strict=True):
+        results[a:b] = res
+    progress.update(len(singles))
+    R = tasks[0].params.raster
+    vols = []
+    for start, count in groups:
+        vol = np.zeros((count, R, R), bool)
+        for k in range(count):
+            packed = results[start + k].solid
+            if packed is not None:
+                bits, (h, w), (i0, j0) = packed
+                vol[k, i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
+        vols.append(vol)
+    _BRIDGE = (vols, list(stacks), [r.solid for r in results], list(groups))
+    try:
+        pool = _pool(workers, tasks) if workers > 1 else None
+        try:
+            second = each(pool, [(_bridge_task, job) for job in runs])
+        finally:
+            if pool is not None:
+                pool.shutdown()
+    finally:
+        _BRIDGE = None
+    for (a, b, *_), res in zip(runs, second, strict=True):
+        for r, (sheet, mended, mend_s, trace_s, bridged, bridge_s) in zip(
+            results[a:b], res, strict=True
+        ):
+            r.sheet, r.mended, r.mend_s, r.trace_s = sheet, mended, mend_s, trace_s
+            r.bridged, r.bridge_s = bridged, bridge_s
+        progress.update(b - a)
     for r in results:
         r.solid = None
     return results
@@ -632,7 +780,8 @@ def observe_cloud(
         groups.append((start, len(lay.positions)))
         start += len(lay.positions)
     t0 = time.perf_counter()
-    results = run_images(tasks, workers, progress, groups)
+    stack_at = [(np.asarray(lay.positions), float(lay.spacing)) for lay in layouts]
+    results = run_images(tasks, workers, progress, groups, stack_at)
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:
@@ -641,11 +790,13 @@ def observe_cloud(
             timings.add_worker(f"{st}: trace+simplify", r.trace_s)
             if st.startswith("slices") and mending:
                 timings.add_worker(f"{st}: mend", r.mend_s)
+            if st.startswith("slices") and params.cross_px > 0:
+                timings.add_worker(f"{st}: bridge", r.bridge_s)
         timings.workers = workers
         timings.add("solidify+trace+mend (pool)", wall)
     views = [r.sheet for r in results[:3]]
     view_r = [r.radius for r in results[:3]]
-    stacks, radii, n_mended = [], [], []
+    stacks, radii, n_mended, n_bridged = [], [], [], []
     k = 3
     for lay in layouts:
         K = len(lay.positions)
@@ -654,6 +805,7 @@ def observe_cloud(
         sheets = [r.sheet for r in part]
         if mending:
             n_mended.append(sum(r.mended for r in part))
+        n_bridged.append(sum(r.bridged for r in part))
         stacks.append(
             Stack(
                 axis=lay.axis,
@@ -677,6 +829,8 @@ def observe_cloud(
         meta["slices_auto"] = slices_auto
     if mending:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
+    if params.cross_px > 0:
+        meta["slices_bridged"] = {AXIS_NAMES[a]: n_bridged[a] for a in range(3)}
     if lending:
         meta["points_borrowed"] = {AXIS_NAMES[a]: n_lent[a] for a in range(3)}
     if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)
