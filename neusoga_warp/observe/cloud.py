@@ -485,7 +485,8 @@ def _solid_task(a: int, b: int) -> list[ImageResult]:
 
 
 #: what the second pool of `run_bridged` inherits: (every stack's solids as a (K, R, R)
-#: volume, each stack's (positions, spacing), each slice's bit-packed solid, groups)
+#: volume, each stack's (positions, spacing), each slice's bit-packed solid, each
+#: stack's `cross.nearest_slices`)
 _BRIDGE: tuple | None = None
 
 
@@ -494,7 +495,7 @@ def _bridged_solid(j: int, a: int, k: int):
     the stacks (`cross.bridge_slice`), or as solidified where nothing was bridged."""
     from . import cross
 
-    vols, stacks, solids, _ = _BRIDGE
+    vols, stacks, solids, near = _BRIDGE
     packed = solids[j]
     if packed is None:
         return None
@@ -506,7 +507,7 @@ def _bridged_solid(j: int, a: int, k: int):
     box = (max(i0 - g, 0), min(i0 + h + g, R), max(j0 - g, 0), min(j0 + w + g, R))
     own = vols[a][k][box[0] : box[1], box[2] : box[3]]
     others = cross.others_agree(
-        vols, [p for p, _ in stacks], [s for _, s in stacks], R, a, k, box=box
+        vols, [p for p, _ in stacks], [s for _, s in stacks], R, a, k, box=box, near=near
     )
     new = cross.bridge_slice(own, others, reach)
     if new is None:
@@ -597,7 +598,10 @@ def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
                 bits, (h, w), (i0, j0) = packed
                 vol[k, i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
         vols.append(vol)
-    _BRIDGE = (vols, list(stacks), [r.solid for r in results], list(groups))
+    from .cross import nearest_slices
+
+    near = [nearest_slices(p, sp, R) for p, sp in stacks]
+    _BRIDGE = (vols, list(stacks), [r.solid for r in results], near)
     try:
         pool = _pool(workers, tasks) if workers > 1 else None
         try:
