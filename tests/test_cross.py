@@ -160,3 +160,28 @@ def test_a_sparse_thin_walled_box_keeps_more_of_its_walls():
         if cp:
             assert sum(m.metadata["slices_bridged"].values()) > 50
     assert share[12] > 0.82 and share[12] > share[0] + 0.08, share
+
+
+def test_a_dense_cloud_is_not_bridged(monkeypatch):
+    # over CROSS_MAX_POINTS the slices are observed as without bridging, bit for bit
+    from test_nesting import _box_surface
+
+    import neusoga_warp.observe.cross as cx
+    from neusoga_warp.model import Params
+    from neusoga_warp.observe import observe_cloud
+
+    rng = np.random.default_rng(0)
+    lo, hi, t = np.array([-0.5, -0.4, -0.7]), np.array([0.5, 0.4, 0.7]), 0.04
+    q = np.concatenate([_box_surface(rng, lo, hi, 2200), _box_surface(rng, lo + t, hi - t, 1800)])
+    monkeypatch.setattr(cx, "CROSS_MAX_POINTS", 3999)
+    m, _ = observe_cloud(q, Params(), workers=1)
+    off, _ = observe_cloud(q, Params(cross_px=0), workers=1)
+    assert "slices_bridged" not in m.metadata
+    for st, so in zip(m.stacks, off.stacks, strict=True):
+        for a, b in zip(st.sheets, so.sheets, strict=True):
+            assert len(a.rings) == len(b.rings)
+            for x, y in zip(a.rings, b.rings, strict=True):
+                np.testing.assert_array_equal(x, y)
+    monkeypatch.setattr(cx, "CROSS_MAX_POINTS", 4000)
+    m, _ = observe_cloud(q, Params(), workers=1)
+    assert sum(m.metadata["slices_bridged"].values()) > 0

@@ -58,6 +58,9 @@ PARAM_HELP = {
     "borrow_spacings": "a slice's raster also holds the points within this many slice "
     "spacings, moved along their tangent planes onto it (an edge-on wall's dotted line "
     "fills in; 0: off, the slab's own points only)",
+    "cross_px": "a slice gains the gaps within this many pixels of its solid that the "
+    "crossing slices of both other stacks hold solid, where that joins two of its parts or "
+    "closes a large loop (a thin wall seen edge-on; 0: off)",
     "radius": "fixed closing radius in pixels (default: adaptive)",
     "radius_cap": "largest adaptive closing radius, pixels",
     "min_points_px": "points a pixel needs to count as occupied",

@@ -424,13 +424,12 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
     busy to the end; the results do not depend on the order, the runs or the
     number of workers.
 
-    With ``Params.cross_px`` > 0 the slices are bridged across the stacks
-    between solidifying and tracing (`run_bridged`; ``stacks``: each stack's
-    slice positions and spacing).
+    With ``stacks`` (each stack's slice positions and spacing) the slices are
+    bridged across the stacks between solidifying and tracing (`run_bridged`).
     """
     n = len(tasks)
     results: list = [None] * n
-    if groups and tasks[0].params.cross_px > 0:
+    if groups and stacks is not None:
         return run_bridged(tasks, workers, progress, groups, stacks)
     chunks = _chunks(tasks, groups, workers)
     pool = _pool(workers, tasks) if workers > 1 and len(chunks) > 1 else None
@@ -711,7 +710,7 @@ def observe_cloud(
         )
     borrowed = [None, None, None]
     n_lent = [0, 0, 0]  # points lent to slices besides their own slabs', per axis
-    from . import tangent
+    from . import cross, tangent
 
     lending = params.borrow_spacings > 0 and len(q) <= tangent.TANGENT_MAX_POINTS
     if lending:
@@ -784,8 +783,10 @@ def observe_cloud(
         groups.append((start, len(lay.positions)))
         start += len(lay.positions)
     t0 = time.perf_counter()
+    # slices bridged across the stacks (observe.cross): sparse clouds only
+    bridging = params.cross_px > 0 and len(q) <= cross.CROSS_MAX_POINTS
     stack_at = [(np.asarray(lay.positions), float(lay.spacing)) for lay in layouts]
-    results = run_images(tasks, workers, progress, groups, stack_at)
+    results = run_images(tasks, workers, progress, groups, stack_at if bridging else None)
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:
@@ -794,7 +795,7 @@ def observe_cloud(
             timings.add_worker(f"{st}: trace+simplify", r.trace_s)
             if st.startswith("slices") and mending:
                 timings.add_worker(f"{st}: mend", r.mend_s)
-            if st.startswith("slices") and params.cross_px > 0:
+            if st.startswith("slices") and bridging:
                 timings.add_worker(f"{st}: bridge", r.bridge_s)
         timings.workers = workers
         timings.add("solidify+trace+mend (pool)", wall)
@@ -833,7 +834,7 @@ def observe_cloud(
         meta["slices_auto"] = slices_auto
     if mending:
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
-    if params.cross_px > 0:
+    if bridging:
         meta["slices_bridged"] = {AXIS_NAMES[a]: n_bridged[a] for a in range(3)}
     if lending:
         meta["points_borrowed"] = {AXIS_NAMES[a]: n_lent[a] for a in range(3)}

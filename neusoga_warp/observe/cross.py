@@ -26,6 +26,7 @@ pixel, what those stacks found there.
 
 Each pixel the slice gains is one that both other stacks hold solid, so the
 slices gain what the ``vote`` consensus would keep there, and only in gaps.
+Clouds of more than `CROSS_MAX_POINTS` points are not bridged.
 """
 
 from __future__ import annotations
@@ -36,6 +37,11 @@ from ..model import PLANE_AXES
 
 #: a loop closed by a bridge must enclose at least this many pixels (`bridge_slice`)
 MIN_NEW_HOLE_PX = 400
+#: only clouds of at most this many points (after the outlier filter) are bridged, as
+#: only those lend (`tangent.TANGENT_MAX_POINTS`): at 10^5 points the slabs have few
+#: gaps left, and on 5 thin-walled shapes bridging changed 4 by under 0.002 and cost
+#: the bathtub F@1% 0.952 -> 0.938 (README, issue 14 round 14)
+CROSS_MAX_POINTS = 20_000
 
 
 def nearest_slices(positions: np.ndarray, spacing: float, R: int) -> np.ndarray:

@@ -321,6 +321,17 @@ def format_summary(s: dict, title: str = "model") -> str:
                 else ""
             )
         )
+    if p.get("cross_px"):
+        bridged = (s.get("metadata") or {}).get("slices_bridged")
+        lines.append(
+            f"             cross_px={p['cross_px']}"
+            + (
+                ": slices bridged across the stacks "
+                + ", ".join(f"{k} {v}" for k, v in bridged.items())
+                if bridged
+                else ": not bridged (a cloud of more than 20,000 points)"
+            )
+        )
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
         lines.append(
