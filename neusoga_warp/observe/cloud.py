@@ -483,10 +483,31 @@ def _solid_task(a: int, b: int) -> list[ImageResult]:
     return [observe_image(t, trace=False) for t in _TASKS[a:b]]
 
 
-#: what the second pool of `run_bridged` inherits: (every stack's solids as a (K, R, R)
-#: volume, each stack's (positions, spacing), each slice's bit-packed solid, each
-#: stack's `cross.nearest_slices`)
+#: a worker's unpacked copy of what `run_bridged`'s second pass reads: (token, every
+#: stack's solids as a (K, R, R) volume, each stack's (positions, spacing), each
+#: slice's bit-packed solid, each stack's `cross.nearest_slices`)
 _BRIDGE: tuple | None = None
+
+
+def _bridge_state(shared) -> tuple:
+    """This process's `_BRIDGE` for ``shared`` = (token, bit-packed solids, groups,
+    stacks, near, R), unpacked once per worker and pass."""
+    global _BRIDGE
+    token, solids, groups, stacks, near, R = shared
+    if _BRIDGE is None or _BRIDGE[0] != token:
+        vols = []
+        for start, count in groups:
+            vol = np.zeros((count, R, R), bool)
+            for k in range(count):
+                packed = solids[start + k]
+                if packed is not None:
+                    bits, (h, w), (i0, j0) = packed
+                    vol[k, i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(
+                        h, w
+                    )
+            vols.append(vol)
+        _BRIDGE = (token, vols, stacks, solids, near)
+    return _BRIDGE
 
 
 def _bridged_solid(j: int, a: int, k: int):
@@ -494,7 +515,7 @@ def _bridged_solid(j: int, a: int, k: int):
     the stacks (`cross.bridge_slice`), or as solidified where nothing was bridged."""
     from . import cross
 
-    vols, stacks, solids, near = _BRIDGE
+    _, vols, stacks, solids, near = _BRIDGE
     packed = solids[j]
     if packed is None:
         return None
@@ -514,11 +535,13 @@ def _bridged_solid(j: int, a: int, k: int):
     return (np.packbits(new), new.shape, (box[0], box[2]))
 
 
-def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int):
+def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int, shared):
     """Slices ``a .. b - 1`` of the stack ``stack`` (tasks ``lo .. hi - 1``): bridged, then
     mended from their (bridged) neighbours and traced: `mend_slice`'s tuples, each
     with whether the slice was bridged and the seconds that took (the slices just
-    outside the run, bridged here for the mending, count with the run's ends)."""
+    outside the run, bridged here for the mending, count with the run's ends).
+    ``shared``: see `_bridge_state`."""
+    before = _bridge_state(shared)[3]
     solids, took = {}, {}
     for j in range(max(a - 1, lo), min(b + 1, hi)):
         t0 = time.perf_counter()
@@ -526,7 +549,6 @@ def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int):
         took[min(max(j, a), b - 1)] = took.get(min(max(j, a), b - 1), 0.0) + (
             time.perf_counter() - t0
         )
-    before = _BRIDGE[2]
     out = []
     for j in range(a, b):
         res = mend_slice(_TASKS[j], solids.get(j - 1), solids[j], solids.get(j + 1))
@@ -537,7 +559,7 @@ def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int):
 def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
     """`run_images` with the slices bridged across the stacks (`cross.bridge_slice`).
 
-    Two passes, each over a process pool: every image is solidified (the
+    Two passes over one process pool: every image is solidified (the
     views traced as well); then, with every stack's solids at hand, each slice
     is bridged where the other two stacks agree, mended from its bridged
     neighbours and traced, a run of neighbouring slices per task (the two
@@ -576,40 +598,27 @@ def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
     results: list = [None] * n
     _TASKS = tasks  # (this process: workers = 1, or no fork)
     pool = _pool(workers, tasks) if workers > 1 else None
+    from .cross import nearest_slices
+
     try:
         first = each(
             pool,
             [(_chunk_task, job) for job in singles] + [(_solid_task, (a, b)) for a, b, *_ in runs],
         )
-    finally:
-        if pool is not None:
-            pool.shutdown()
-    for (a, b, *_), res in zip(singles + runs, first, strict=True):
-        results[a:b] = res
-    progress.update(len(singles))
-    R = tasks[0].params.raster
-    vols = []
-    for start, count in groups:
-        vol = np.zeros((count, R, R), bool)
-        for k in range(count):
-            packed = results[start + k].solid
-            if packed is not None:
-                bits, (h, w), (i0, j0) = packed
-                vol[k, i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
-        vols.append(vol)
-    from .cross import nearest_slices
-
-    near = [nearest_slices(p, sp, R) for p, sp in stacks]
-    _BRIDGE = (vols, list(stacks), [r.solid for r in results], near)
-    try:
-        pool = _pool(workers, tasks) if workers > 1 else None
-        try:
-            second = each(pool, [(_bridge_task, job) for job in runs])
-        finally:
-            if pool is not None:
-                pool.shutdown()
+        for (a, b, *_), res in zip(singles + runs, first, strict=True):
+            results[a:b] = res
+        progress.update(len(singles))
+        # the second pass reads every slice's solid: the bit-packed crops travel with
+        # each task (a few hundred KiB) and each worker unpacks them once
+        R = tasks[0].params.raster
+        near = [nearest_slices(p, sp, R) for p, sp in stacks]
+        token = (os.getpid(), time.perf_counter_ns())
+        shared = (token, [r.solid for r in results], list(groups), list(stacks), near, R)
+        second = each(pool, [(_bridge_task, (*job, shared)) for job in runs])
     finally:
         _BRIDGE = None
+        if pool is not None:
+            pool.shutdown()
     for (a, b, *_), res in zip(runs, second, strict=True):
         for r, (sheet, mended, mend_s, trace_s, bridged, bridge_s) in zip(
             results[a:b], res, strict=True
