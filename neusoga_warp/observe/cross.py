@@ -145,13 +145,7 @@ def bridge_slice(own: np.ndarray, others: np.ndarray, reach_px: float) -> np.nda
         return None
     parts, n_parts = label(own)  # 4-connected, as the Euler number counts them
     pl = _adjacent_pairs(lab, parts, n_parts)
-    root = np.arange(n_parts + 1)
-
-    def find(x):
-        while root[x] != x:
-            root[x] = root[root[x]]
-            x = root[x]
-        return x
+    root = np.arange(n_parts + 1)  # the parts joined so far (union-find)
 
     out = own.copy()
     filled = None
@@ -160,7 +154,7 @@ def bridge_slice(own: np.ndarray, others: np.ndarray, reach_px: float) -> np.nda
     rank = np.empty(n + 1, np.int64)
     rank[order] = np.arange(len(order))
     for j in sorted(np.flatnonzero(lower).tolist(), key=lambda x: rank[x]):
-        touched = sorted({find(int(t)) for t in pl[pl[:, 0] == j, 1]})
+        touched = sorted({_find(root, int(t)) for t in pl[pl[:, 0] == j, 1]})
         comp = lab == j
         if len(touched) < 2:
             if filled is None:
@@ -174,6 +168,14 @@ def bridge_slice(own: np.ndarray, others: np.ndarray, reach_px: float) -> np.nda
         filled = None
         changed = True
     return out if changed else None
+
+
+def _find(root: np.ndarray, x: int) -> int:
+    """The representative of ``x`` in the union-find array ``root`` (path halving)."""
+    while root[x] != x:
+        root[x] = root[root[x]]
+        x = root[x]
+    return x
 
 
 def _adjacent_pairs(a: np.ndarray, b: np.ndarray, nb: int) -> np.ndarray:
@@ -225,12 +227,6 @@ def bridge_slice_reference(
     parts, n_parts = label(own)  # 4-connected, as euler4 counts them
     root = np.arange(n_parts + 1)  # the parts joined so far (union-find)
 
-    def find(x):
-        while root[x] != x:
-            root[x] = root[root[x]]
-            x = root[x]
-        return x
-
     out = own.copy()
     filled = None
     H, W = own.shape
@@ -251,7 +247,7 @@ def bridge_slice_reference(
         # the parts of `own` it touches (4-neighbours)
         grown = ndimage.binary_dilation(comp)
         touched = np.unique(parts[win][grown & own[win]])
-        touched = sorted({find(int(t)) for t in touched if t > 0})
+        touched = sorted({_find(root, int(t)) for t in touched if t > 0})
         if len(touched) < 2:
             # it closes a loop: the hole it makes must be large
             if filled is None:

@@ -300,38 +300,29 @@ def format_summary(s: dict, title: str = "model") -> str:
         )
     if p.get("sheet_px"):
         lines.append(f"             sheet_px={p['sheet_px']}")
-    if p.get("borrow_spacings"):
-        lent = (s.get("metadata") or {}).get("points_borrowed")
-        lines.append(
-            f"             borrow_spacings={p['borrow_spacings']:g}"
-            + (
-                ": points borrowed along their tangent planes "
-                + ", ".join(f"{k} {v}" for k, v in lent.items())
-                if lent
-                else ""
-            )
-        )
-    if p.get("mend_px"):
-        mended = (s.get("metadata") or {}).get("slices_mended")
-        lines.append(
-            f"             mend_px={p['mend_px']}"
-            + (
-                ": slices mended " + ", ".join(f"{k} {v}" for k, v in mended.items())
-                if mended
-                else ""
-            )
-        )
-    if p.get("cross_px"):
-        bridged = (s.get("metadata") or {}).get("slices_bridged")
-        lines.append(
-            f"             cross_px={p['cross_px']}"
-            + (
-                ": slices bridged across the stacks "
-                + ", ".join(f"{k} {v}" for k, v in bridged.items())
-                if bridged
-                else ": not bridged (a cloud of more than 20,000 points)"
-            )
-        )
+    meta = s.get("metadata") or {}
+    for key, value, counts, what, otherwise in (
+        (
+            "borrow_spacings",
+            f"{p.get('borrow_spacings') or 0:g}",
+            "points_borrowed",
+            "points borrowed along their tangent planes",
+            "",
+        ),
+        ("mend_px", p.get("mend_px"), "slices_mended", "slices mended", ""),
+        (
+            "cross_px",
+            p.get("cross_px"),
+            "slices_bridged",
+            "slices bridged across the stacks",
+            ": not bridged (a cloud of more than 20,000 points)",
+        ),
+    ):
+        if not p.get(key):
+            continue
+        got = meta.get(counts)
+        tail = f": {what} " + ", ".join(f"{k} {v}" for k, v in got.items()) if got else otherwise
+        lines.append(f"             {key}={value}{tail}")
     lines.append("  views      name   plane  rings (outer/holes)  control points")
     for v in s["views"]:
         lines.append(
