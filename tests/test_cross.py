@@ -99,6 +99,10 @@ def test_others_agree_reads_the_crossing_slices():
     # one stack empty: nothing agrees
     vols[1][:] = False
     assert not cross.others_agree(vols, pos, sp, R, 0, 2).any()
+    # ... nor with a stack of no slices at all
+    vols[1] = np.zeros((0, R, R), bool)
+    pos = [pos[0], np.array([]), pos[2]]
+    assert not cross.others_agree(vols, pos, sp, R, 0, 2).any()
 
 
 @pytest.mark.parametrize("box", [(2, 10, 3, 12)])

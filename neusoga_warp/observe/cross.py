@@ -85,6 +85,8 @@ def others_agree(
     for b in (u, v):
         p, _ = PLANE_AXES[b]
         plane = vols[b][:, s, :] if p == a else vols[b][:, :, s]  # (K_b, R): b's slice, r
+        if not len(plane):  # a stack without slices holds nothing
+            return np.zeros_like(out)
         nb = near[b] if near is not None else nearest_slices(positions[b], spacings[b], R)
         if b == u:  # rows: the coordinate along b; columns: along v
             idx = nb[i0:i1]
