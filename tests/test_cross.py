@@ -189,3 +189,19 @@ def test_a_dense_cloud_is_not_bridged(monkeypatch):
     monkeypatch.setattr(cx, "CROSS_MAX_POINTS", 4000)
     m, _ = observe_cloud(q, Params(), workers=1)
     assert sum(m.metadata["slices_bridged"].values()) > 0
+
+
+def test_a_part_apart_from_the_slice_is_left_out():
+    # a figure-eight (two holes: it would lower the Euler number) near the slice's solid
+    # but touching none of it: not a gap
+    own = np.zeros((60, 80), bool)
+    own[10:50, 5:12] = True
+    others = own.copy()
+    eight = np.zeros_like(own)
+    eight[10:50, 16:76] = True
+    eight[14:46, 20:44] = False
+    eight[14:46, 48:72] = False
+    others |= eight
+    assert not (eight & own).any()
+    assert cross.bridge_slice_reference(own, others, reach_px=64) is None
+    assert cross.bridge_slice(own, others, reach_px=64) is None

@@ -17,8 +17,9 @@ pixel, what those stacks found there.
   gap along a wall, not a region the slice never saw: a lid over a
   compartment that the other two stacks filled is farther from the walls
   than that, and stays out);
-* change the slice's topology the way a gap does: join two of its parts,
-  or close a loop of one part around a hole of at least `MIN_NEW_HOLE_PX`
+* touch the slice's solid and change its topology the way a gap does:
+  join two of its parts, or close a loop of one part around a hole of at
+  least `MIN_NEW_HOLE_PX`
   (the last gap of a hollow section).  A sliver along the slice's own
   boundary (the stacks' outlines differ by a pixel or two everywhere)
   does neither and is left out, so a thick smooth solid keeps its own
@@ -140,7 +141,10 @@ def bridge_slice(own: np.ndarray, others: np.ndarray, reach_px: float) -> np.nda
     r0, r1 = max(rows[0] - g, 0), min(rows[-1] + g + 1, lab.shape[0])
     c0, c1 = max(cols[0] - g, 0), min(cols[-1] + g + 1, lab.shape[1])
     win = lab[r0:r1, c0:c1]
-    far = win[(win > 0) & (sq_edt(~own[r0:r1, c0:c1]) > reach_px * reach_px)]
+    near_own = own[r0:r1, c0:c1]
+    if not near_own.any():
+        return None
+    far = win[(win > 0) & (sq_edt(~near_own) > reach_px * reach_px)]
     lower[far] = False
     lab = np.where(lower[lab], lab, 0)
     if not lower.any():
@@ -158,6 +162,8 @@ def bridge_slice(own: np.ndarray, others: np.ndarray, reach_px: float) -> np.nda
     for j in sorted(np.flatnonzero(lower).tolist(), key=lambda x: rank[x]):
         touched = sorted({_find(root, int(t)) for t in pl[pl[:, 0] == j, 1]})
         comp = lab == j
+        if not touched:
+            continue  # a part apart from the slice's solid (one with holes of its own)
         if len(touched) < 2:
             if filled is None:
                 filled = fill_holes(out)
@@ -250,6 +256,8 @@ def bridge_slice_reference(
         grown = ndimage.binary_dilation(comp)
         touched = np.unique(parts[win][grown & own[win]])
         touched = sorted({_find(root, int(t)) for t in touched if t > 0})
+        if not touched:
+            continue  # a part apart from the slice's solid (one with holes of its own)
         if len(touched) < 2:
             # it closes a loop: the hole it makes must be large
             if filled is None:
