@@ -244,12 +244,13 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
     return ImageResult(sheet, sol.radius, t1 - t0, t2 - t1, solid, thin)
 
 
-def _unpack(solid, R: int) -> np.ndarray | None:
-    """The full (R, R) mask of a bit-packed solid crop (None stays None)."""
+def _unpack(solid, R: int, out: np.ndarray | None = None) -> np.ndarray | None:
+    """The full (R, R) mask of a bit-packed solid crop (None stays None); written into
+    ``out`` (an all-False (R, R) bool array) when given."""
     if solid is None:
         return None
     bits, (h, w), (i0, j0) = solid
-    m = np.zeros((R, R), bool)
+    m = np.zeros((R, R), bool) if out is None else out
     m[i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(h, w)
     return m
 
@@ -499,12 +500,7 @@ def _bridge_state(shared) -> tuple:
         for start, count in groups:
             vol = np.zeros((count, R, R), bool)
             for k in range(count):
-                packed = solids[start + k]
-                if packed is not None:
-                    bits, (h, w), (i0, j0) = packed
-                    vol[k, i0 : i0 + h, j0 : j0 + w] = np.unpackbits(bits, count=h * w).reshape(
-                        h, w
-                    )
+                _unpack(solids[start + k], R, out=vol[k])
             vols.append(vol)
         _BRIDGE = (token, vols, stacks, solids, near)
     return _BRIDGE
@@ -546,9 +542,8 @@ def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int, shared):
     for j in range(max(a - 1, lo), min(b + 1, hi)):
         t0 = time.perf_counter()
         solids[j] = _bridged_solid(j, stack, j - lo)
-        took[min(max(j, a), b - 1)] = took.get(min(max(j, a), b - 1), 0.0) + (
-            time.perf_counter() - t0
-        )
+        own = min(max(j, a), b - 1)  # the run's slice this one's time counts with
+        took[own] = took.get(own, 0.0) + time.perf_counter() - t0
     out = []
     for j in range(a, b):
         res = mend_slice(_TASKS[j], solids.get(j - 1), solids[j], solids.get(j + 1))
@@ -569,20 +564,10 @@ def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
     """
     global _BRIDGE, _TASKS
     n = len(tasks)
-    in_stack = np.zeros(n, bool)
-    runs = []
-    for s, (start, count) in enumerate(groups):
-        in_stack[start : start + count] = True
-        m = max(1, round(count / CHUNK_SLICES)) if workers > 1 else 1
-        cuts = start + (np.arange(m + 1) * count) // m
-        runs += [
-            (int(a), int(b), start, start + count, s)
-            for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True)
-            if b > a
-        ]
-    singles = [(j, j + 1, None) for j in np.flatnonzero(~in_stack).tolist()]
-    size = np.cumsum([0] + [t.crop.size if t.crop is not None else 0 for t in tasks])
-    runs.sort(key=lambda r: (-int(size[r[1]] - size[r[0]]), r[0]))
+    # the runs of `run_images` (largest first), each with its stack's index for pass 2
+    stack_of = {start: s for s, (start, _) in enumerate(groups)}
+    chunks = _chunks(tasks, groups, workers)
+    runs = [(a, b, st[0], st[1], stack_of[st[0]]) for a, b, st in chunks if st is not None]
 
     def each(pool, jobs):
         """[fn(*args) for fn, args in jobs], all submitted before any is awaited."""
@@ -601,13 +586,10 @@ def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
     from .cross import nearest_slices
 
     try:
-        first = each(
-            pool,
-            [(_chunk_task, job) for job in singles] + [(_solid_task, (a, b)) for a, b, *_ in runs],
-        )
-        for (a, b, *_), res in zip(singles + runs, first, strict=True):
+        jobs = [(_solid_task, (a, b)) if st else (_chunk_task, (a, b, None)) for a, b, st in chunks]
+        for (a, b, _), res in zip(chunks, each(pool, jobs), strict=True):
             results[a:b] = res
-        progress.update(len(singles))
+        progress.update(sum(st is None for *_, st in chunks))
         # the second pass reads every slice's solid: the bit-packed crops travel with
         # each task (a few hundred KiB) and each worker unpacks them once
         R = tasks[0].params.raster
