@@ -799,6 +799,14 @@ def markdown(rows, methods, default_mode, argv):
 
 
 # -- main ---------------------------------------------------------------------
+def out_stem(out: Path) -> Path:
+    """``--out`` as the stem the results are named from: ``q_delta1.5`` stays itself
+    (``with_suffix`` would take ``.5`` for a suffix and write ``q_delta1.md``); a given
+    ``.md`` or ``.json`` is dropped."""
+    out = Path(out)
+    return out.with_suffix("") if out.suffix in (".md", ".json") else out
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -846,15 +854,23 @@ def main(argv=None) -> int:
         action="store_true",
         help="keep the rows OUT.json already has and run only the shapes it lacks",
     )
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "quality")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=ROOT / "bench" / "results" / "quality",
+        help="the results' stem: OUT.md, OUT.json, OUT_meshes/, OUT_gallery/ (a name may "
+        "hold dots, as q_delta1.5; a trailing .md or .json is dropped)",
+    )
     ap.add_argument(
         "--render",
         action="store_true",
         help="only rewrite OUT.md from the rows already in OUT.json (no runs)",
     )
     args = ap.parse_args(argv)
+    args.out = out_stem(args.out)
+    out_json, out_md = Path(f"{args.out}.json"), Path(f"{args.out}.md")
     if args.render:
-        saved = json.loads(args.out.with_suffix(".json").read_text())
+        saved = json.loads(out_json.read_text())
         rows = saved["rows"]
         present = {r["method"] for r in rows}
         methods = [m for m in OURS + PEERS if m in present]
@@ -864,8 +880,8 @@ def main(argv=None) -> int:
             "consensus", Params().consensus
         )
         md = markdown(rows, methods, consensus, saved["meta"]["argv"])
-        args.out.with_suffix(".md").write_text(md)
-        print(f"wrote {args.out.with_suffix('.md')} from its .json", flush=True)
+        out_md.write_text(md)
+        print(f"wrote {out_md} from its .json", flush=True)
         return 0
 
     if args.gallery_only:
@@ -906,13 +922,13 @@ def main(argv=None) -> int:
     if not args.no_gallery:
         gal.mkdir(parents=True, exist_ok=True)
     rows = []
-    if args.resume and args.out.with_suffix(".json").is_file():
-        rows = json.loads(args.out.with_suffix(".json").read_text())["rows"]
+    if args.resume and out_json.is_file():
+        rows = json.loads(out_json.read_text())["rows"]
         have = {(r["shape"], r["condition"], r["points"]) for r in rows}
         done = [s for s in shapes if all((s, c, n) in have for c, n in configs)]
         rows = [r for r in rows if r["shape"] in done]
         shapes = [s for s in shapes if s not in done]
-        print(f"resume: {len(done)} shapes from {args.out.with_suffix('.json')}", flush=True)
+        print(f"resume: {len(done)} shapes from {out_json}", flush=True)
     meta = {
         "backend": be.label,
         "grid": args.grid,
@@ -991,11 +1007,9 @@ def main(argv=None) -> int:
                         gallery(gal / f"{name}.png", name, panels, truth)
                 except Exception:
                     traceback.print_exc()
-        args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-        args.out.with_suffix(".md").write_text(
-            markdown(rows, methods, params.consensus, meta["argv"])
-        )
-    print(f"wrote {args.out.with_suffix('.md')} and .json", flush=True)
+        out_json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        out_md.write_text(markdown(rows, methods, params.consensus, meta["argv"]))
+    print(f"wrote {out_md} and .json", flush=True)
     return 0
 
 

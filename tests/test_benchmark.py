@@ -165,3 +165,22 @@ def test_cli_bench_end_to_end_exits_cleanly(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(out.read_text())["e2e"], "no end-to-end rows"
+
+
+def test_quality_script_out_stem_keeps_dots(tmp_path):
+    """bench/quality.py's ``--out`` is a stem: ``q_delta1.5`` writes ``q_delta1.5.md``, not
+    ``q_delta1.md`` (``Path.with_suffix`` took ``.5`` for a suffix, and two runs whose
+    names differed after the dot overwrote each other's results)."""
+    spec = importlib.util.spec_from_file_location("quality_script", REPO / "bench/quality.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.out_stem(Path("r/q_delta1.5")) == Path("r/q_delta1.5")
+    assert script.out_stem(Path("r/q.json")) == Path("r/q")
+    assert script.out_stem(Path("r/q.md")) == Path("r/q")
+    saved = REPO / "bench/results/issue14/quality_round14_furniture.json"
+    (tmp_path / "q_delta1.5.json").write_text(saved.read_text())
+    assert script.main(["--render", "--out", str(tmp_path / "q_delta1.5")]) == 0
+    md = (tmp_path / "q_delta1.5.md").read_text()
+    assert not (tmp_path / "q_delta1.md").exists()
+    # the table rebuilt from the rows: the cabinet's auto row as checked in
+    assert "| fur_cabinet | 0.701 | 0.977 | 0.979 | 0.977 (i) |" in md
