@@ -135,7 +135,9 @@ class Params:
     # rings: "points" = contours fitted to the points, stored as control polygons
     # (observe.fit); "raster" = the pixel-lattice contour (format-1 files)
     fit: str = "points"
-    corner_deg: float = 50.0  # turning angle that makes a fitted vertex a corner (fit="points")
+    # turning angle that makes a fitted vertex a corner (fit="points"); 50 until issue 14
+    # round 15 (README design notes, "Corners from 75 degrees")
+    corner_deg: float = 75.0
     # the spacing the ring fit reaches and smooths over (fit="points", observe.fit):
     # "local" = the points' spacing around each ring sample (a sparse part of a cloud
     # with uneven density reaches farther), "global" = the image's median spacing
@@ -575,6 +577,7 @@ class Model:
                 "borrow_spacings": 0.0,  # (its slices held their slabs' points only)
                 "thick_tol_px": 0.0,  # (its rings took one tolerance everywhere)
                 "cross_px": 0,  # (its slices were not bridged across the stacks)
+                "corner_deg": 50.0,  # (the default its rings were fitted with)
             }
             # a file without psps_n blended its slices with the sheets' order n
             old["psps_n"] = pd.get("n", Params.n)

@@ -68,3 +68,21 @@ def test_not_json(tmp_path):
         load_model(p)
     with pytest.raises(NeusogaError, match="cannot read model file"):
         load_model(tmp_path / "missing.json")
+
+
+def test_files_without_corner_deg_load_with_the_old_default(model, tmp_path):
+    """``corner_deg`` changed default (50 -> 75, issue 14 round 15): a file keeps the value
+    its rings were fitted with, and one without the key was fitted with 50."""
+    from neusoga_warp.model import Params
+
+    assert Params().corner_deg == 75.0
+    path = save_model(model, tmp_path / "m.json")
+    d = json.loads(path.read_text())
+    assert d["params"]["corner_deg"] == model.params.corner_deg == 75.0  # the fixture's own
+    del d["params"]["corner_deg"]  # a file written before the key existed
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(d))
+    assert load_model(old).params.corner_deg == 50.0
+    d["params"]["corner_deg"] = 60.0
+    old.write_text(json.dumps(d))
+    assert load_model(old).params.corner_deg == 60.0

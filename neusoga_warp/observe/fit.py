@@ -561,7 +561,7 @@ def fit_rings(
     w: np.ndarray | None = None,
     tol_px: float = 0.5,
     thick_tol_px: float = 0.0,
-    corner_deg: float = 50.0,
+    corner_deg: float = 75.0,
     reach_px: float | None = None,
     min_area_px: float = 1.0,
     outer: bool = False,
