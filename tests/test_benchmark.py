@@ -184,3 +184,25 @@ def test_quality_script_out_stem_keeps_dots(tmp_path):
     assert not (tmp_path / "q_delta1.md").exists()
     # the table rebuilt from the rows: the cabinet's auto row as checked in
     assert "| fur_cabinet | 0.701 | 0.977 | 0.979 | 0.977 (i) |" in md
+
+
+def test_param_cost_script_runs_both_settings(tmp_path, capsys):
+    """bench/param_cost.py: the defaults and the given parameter, alternating, end to end."""
+    import trimesh
+
+    spec = importlib.util.spec_from_file_location("param_cost", REPO / "bench/param_cost.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    mesh = tmp_path / "sphere.ply"
+    trimesh.creation.icosphere(subdivisions=3).export(mesh)
+    out = tmp_path / "cost.json"
+    argv = ["--mesh", str(mesh), "--points", "800", "--grid", "24", "--repeat", "2"]
+    assert script.main([*argv, "--param", "corner_deg=50", "--json", str(out)]) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["points"] == 800
+    assert set(row["seconds"]) == {"defaults", "corner_deg=50"}
+    assert all(len(v) == 2 and min(v) > 0 for v in row["seconds"].values())
+    assert "difference (defaults - other)" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        script.main([*argv, "--param", "no_such_field=1"])
+    assert script.parse_params(["cross_px=0"]).cross_px == 0
