@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # (param_cost.py)
 
 
 def main(argv=None) -> None:
@@ -27,22 +30,20 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=None, help="pool workers (default: cores)")
     args = ap.parse_args(argv)
 
+    from param_cost import alternate
+
     from neusoga_warp.io import load_points
     from neusoga_warp.model import Params
     from neusoga_warp.observe import observe_cloud
 
     pts = np.asarray(load_points(args.mesh, sample=args.points), np.float32)
-    on, off = Params(), Params(cross_px=0)
-    times = {"bridged": [], "not bridged": []}
-    for p in (on, off):  # warm-up
-        observe_cloud(pts, p, workers=args.workers)
-    for _ in range(args.repeat):
-        for name, p in (("bridged", on), ("not bridged", off)):
-            t0 = time.perf_counter()
-            model, _ = observe_cloud(pts, p, workers=args.workers)
-            times[name].append(time.perf_counter() - t0)
-            if name == "bridged":
-                bridged = model.metadata.get("slices_bridged")
+    settings = {"bridged": Params(), "not bridged": Params(cross_px=0)}
+    times, bridged = alternate(
+        lambda p: observe_cloud(pts, p, workers=args.workers)[0].metadata.get("slices_bridged"),
+        settings,
+        args.repeat,
+    )
+    bridged = bridged["bridged"][-1]
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"{args.mesh}, {len(pts)} points, slices bridged: {bridged}")
     for k, v in times.items():

@@ -25,8 +25,8 @@ import numpy as np
 POOL = "solidify+trace+mend (pool)"
 
 
-def parse_params(items: list[str]):
-    """``KEY=VALUE`` strings -> a validated `Params` (each value of its field's type)."""
+def param_overrides(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings -> {field: value}, each value of its `Params` field's type."""
     from dataclasses import fields
 
     from neusoga_warp.model import Params
@@ -36,10 +36,35 @@ def parse_params(items: list[str]):
     for item in items:
         k, sep, v = item.partition("=")
         if not sep or k not in names:
-            raise SystemExit(f"--param wants KEY=VALUE with a Params field as KEY, got {item!r}")
+            raise SystemExit(
+                f"unknown parameter {item!r}: --param wants KEY=VALUE with a Params field as KEY"
+            )
         d = getattr(Params(), k)
         kw[k] = None if v == "None" else (type(d)(v) if d is not None else int(v))
-    return Params(**kw).validate()
+    return kw
+
+
+def parse_params(items: list[str]):
+    """``KEY=VALUE`` strings -> a validated `Params` (the defaults otherwise)."""
+    from neusoga_warp.model import Params
+
+    return Params(**param_overrides(items)).validate()
+
+
+def alternate(run, settings: dict, repeat: int) -> tuple[dict, dict]:
+    """``run(params)`` for every setting, one warm-up each, then ``repeat`` rounds of all of
+    them in turn: ({name: seconds per round}, {name: what run returned, per round}).
+    ``run`` returns only what is kept (a figure, not a whole reconstruction)."""
+    for p in settings.values():  # warm-up
+        run(p)
+    secs = {k: [] for k in settings}
+    out = {k: [] for k in settings}
+    for _ in range(repeat):
+        for k, p in settings.items():
+            t0 = time.perf_counter()
+            out[k].append(run(p))
+            secs[k].append(time.perf_counter() - t0)
+    return secs, out
 
 
 def main(argv=None) -> int:
@@ -62,16 +87,13 @@ def main(argv=None) -> int:
     out = {"mesh": str(args.mesh), "grid": args.grid, "repeat": args.repeat, "rows": []}
     for n in args.points:
         pts = np.asarray(load_points(args.mesh, sample=n), np.float32)
-        for p in settings.values():  # warm-up
-            reconstruct(pts, p, grid=args.grid, show_progress=False)
-        secs = {k: [] for k in settings}
-        pool = {k: [] for k in settings}
-        for _ in range(args.repeat):
-            for k, p in settings.items():
-                t0 = time.perf_counter()
-                res = reconstruct(pts, p, grid=args.grid, show_progress=False)
-                secs[k].append(time.perf_counter() - t0)
-                pool[k].append(res.timings.stages.get(POOL, 0.0))
+        secs, pool = alternate(
+            lambda p, pts=pts: reconstruct(
+                pts, p, grid=args.grid, show_progress=False
+            ).timings.stages.get(POOL, 0.0),
+            settings,
+            args.repeat,
+        )
         med = {k: statistics.median(v) for k, v in secs.items()}
         print(f"{args.mesh}, {len(pts)} points, {args.grid}^3, {args.repeat} rounds:")
         for k, v in secs.items():

@@ -888,20 +888,14 @@ def main(argv=None) -> int:
         gallery_from_saved(args.out, args.shapes or all_shape_names(args.data), args.data)
         return 0
 
-    from dataclasses import fields
-
     from neusoga_warp.backends import get_backend
     from neusoga_warp.metrics import compare_meshes, sample_with_normals
     from neusoga_warp.model import Params
 
-    kw = {}
-    types = {f.name: f.type for f in fields(Params)}
-    for item in args.param:
-        k, _, v = item.partition("=")
-        if k not in types:
-            raise SystemExit(f"unknown parameter {k!r}")
-        d = getattr(Params(), k)
-        kw[k] = None if v == "None" else (type(d)(v) if d is not None else int(v))
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # (param_cost.py)
+    from param_cost import param_overrides
+
+    kw = param_overrides(args.param)
     params = Params(**kw).validate()
     peers = [] if args.peers in ("", "none") else [p.strip() for p in args.peers.split(",")]
     peer_rows = []

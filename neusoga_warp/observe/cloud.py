@@ -428,10 +428,10 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
     With ``stacks`` (each stack's slice positions and spacing) the slices are
     bridged across the stacks between solidifying and tracing (`run_bridged`).
     """
-    n = len(tasks)
-    results: list = [None] * n
     if groups and stacks is not None:
         return run_bridged(tasks, workers, progress, groups, stacks)
+    n = len(tasks)
+    results: list = [None] * n
     chunks = _chunks(tasks, groups, workers)
     pool = _pool(workers, tasks) if workers > 1 and len(chunks) > 1 else None
     if pool is None:
@@ -485,7 +485,7 @@ def _solid_task(a: int, b: int) -> list[ImageResult]:
 
 
 #: a worker's unpacked copy of what `run_bridged`'s second pass reads: (token, every
-#: stack's solids as a (K, R, R) volume, each stack's (positions, spacing), each
+#: stack's solids as a (K, R, R) volume, the stacks' positions, their spacings, each
 #: slice's bit-packed solid, each stack's `cross.nearest_slices`)
 _BRIDGE: tuple | None = None
 
@@ -502,7 +502,8 @@ def _bridge_state(shared) -> tuple:
             for k in range(count):
                 _unpack(solids[start + k], R, out=vol[k])
             vols.append(vol)
-        _BRIDGE = (token, vols, stacks, solids, near)
+        positions, spacings = [p for p, _ in stacks], [sp for _, sp in stacks]
+        _BRIDGE = (token, vols, positions, spacings, solids, near)
     return _BRIDGE
 
 
@@ -511,7 +512,7 @@ def _bridged_solid(j: int, a: int, k: int):
     the stacks (`cross.bridge_slice`), or as solidified where nothing was bridged."""
     from . import cross
 
-    _, vols, stacks, solids, near = _BRIDGE
+    _, vols, positions, spacings, solids, near = _BRIDGE
     packed = solids[j]
     if packed is None:
         return None
@@ -522,9 +523,7 @@ def _bridged_solid(j: int, a: int, k: int):
     g = int(np.ceil(reach)) + 2  # a candidate crossing the frame holds a pixel beyond reach
     box = (max(i0 - g, 0), min(i0 + h + g, R), max(j0 - g, 0), min(j0 + w + g, R))
     own = vols[a][k][box[0] : box[1], box[2] : box[3]]
-    others = cross.others_agree(
-        vols, [p for p, _ in stacks], [s for _, s in stacks], R, a, k, box=box, near=near
-    )
+    others = cross.others_agree(vols, positions, spacings, R, a, k, box=box, near=near)
     new = cross.bridge_slice(own, others, reach)
     if new is None:
         return packed
@@ -537,7 +536,7 @@ def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int, shared):
     with whether the slice was bridged and the seconds that took (the slices just
     outside the run, bridged here for the mending, count with the run's ends).
     ``shared``: see `_bridge_state`."""
-    before = _bridge_state(shared)[3]
+    before = _bridge_state(shared)[4]
     solids, took = {}, {}
     for j in range(max(a - 1, lo), min(b + 1, hi)):
         t0 = time.perf_counter()

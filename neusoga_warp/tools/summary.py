@@ -300,6 +300,8 @@ def format_summary(s: dict, title: str = "model") -> str:
         )
     if p.get("sheet_px"):
         lines.append(f"             sheet_px={p['sheet_px']}")
+    from ..observe.cross import CROSS_MAX_POINTS
+
     meta = s.get("metadata") or {}
     for key, value, counts, what, otherwise in (
         (
@@ -315,7 +317,7 @@ def format_summary(s: dict, title: str = "model") -> str:
             p.get("cross_px"),
             "slices_bridged",
             "slices bridged across the stacks",
-            ": not bridged (a cloud of more than 20,000 points)",
+            f": not bridged (a cloud of more than {CROSS_MAX_POINTS:,} points)",
         ),
     ):
         if not p.get(key):
