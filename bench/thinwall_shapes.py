@@ -17,6 +17,9 @@ on them.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 
 
@@ -75,15 +78,14 @@ def shapes() -> dict:
 
 
 def main(argv=None) -> int:
-    import argparse
-    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # (heldout_shapes.py)
+    from heldout_shapes import out_dir
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out", type=Path)
-    args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    out = out_dir(argv, "thinwall_shapes.py")
+    if out is None:
+        return 2
     for name, mesh in shapes().items():
-        mesh.export(args.out / f"{name}.ply")
+        mesh.export(out / f"{name}.ply")
         print(f"{name}: {len(mesh.faces)} faces, watertight={mesh.is_watertight}")
     return 0
 
