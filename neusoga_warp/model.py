@@ -148,8 +148,9 @@ class Params:
     holes: str = "nested"
     # a slice's raster also holds the points within this many slice spacings of it,
     # each moved along its local tangent plane onto the slice plane where that move
-    # is at most observe.tangent.TANGENT_SHIFT_PX (an edge-on wall's dotted line
-    # fills in; observe.tangent); 0 = off, the slab's own points only (SPEC 6.3)
+    # is at most observe.tangent.TANGENT_SHIFT_PX, or farther where the surface is
+    # flat enough (an edge-on wall's dotted line fills in, a face-on wall's sparse
+    # band fills out; observe.tangent); 0 = off, the slab's own points only (SPEC 6.3)
     borrow_spacings: float = 2.0
     # a slice gains the gaps (within this many pixels of its solid) that the nearest
     # slices of the other two stacks both hold solid, where they join two of its parts

@@ -261,3 +261,92 @@ def test_a_point_off_its_neighbours_plane_lends_nothing():
     noisy[:, 0] += np.random.default_rng(6).normal(0.0, 1.0 * PX, len(noisy))
     _, ok = tangent.local_normals(noisy)
     assert ok.mean() > 0.9
+
+
+def _tilted_plate(n, deg, seed=0, half=0.6):
+    """Points on a square plate through the origin whose normal is ``deg`` degrees
+    out of the z-slices' plane (0: the plate is edge-on to them): ``y = z tan(deg)``."""
+    rng = np.random.default_rng(seed)
+    t = np.radians(deg)
+    nrm = np.array([0.0, -np.cos(t), np.sin(t)])
+    e1 = np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(nrm, e1)
+    a, b = rng.uniform(-half, half, (2, n))
+    return a[:, None] * e1 + b[:, None] * e2
+
+
+def test_normal_turn_is_the_curvature():
+    # about 1 / r on a sphere of radius r; about 0 on a plate, one face or two
+    for r in (0.4, 0.8):
+        q = _sphere(8000, r)
+        _, ok, turn = tangent.local_normals(q, turn=True)
+        assert ok.mean() > 0.99
+        assert abs(np.median(turn) * r - 1.0) < 0.25, (r, np.median(turn) * r)
+    q = _plate(8000)
+    _, _, turn = tangent.local_normals(q, turn=True)
+    assert np.median(turn) < 0.1, np.median(turn)  # a sphere of r = 0.8: 1.25
+    # a wall sampled on both faces 3 px apart: each neighbourhood holds both, and
+    # the normals scatter as much as on a sphere of r ~ 0.75 (measured 1.35):
+    # such a wall still lends ~7 px far, not the cap
+    q = _plate(8000, thick=3 * PX)
+    _, _, turn = tangent.local_normals(q, turn=True)
+    reach = np.sqrt(2 * tangent.TANGENT_CURVE_TOL_PX / (np.median(turn) * PX))
+    assert 4.0 < reach < tangent.TANGENT_SHIFT_MAX_PX, reach
+
+
+def _dots_xy(pix):
+    return -1 + (pix // R + 0.5) * PX, -1 + (pix % R + 0.5) * PX
+
+
+def test_a_flat_wall_at_an_angle_lends_farther_and_on_its_section():
+    # a plate 75 degrees from edge-on to the z-slices: outside its slab, every
+    # point moves more than TANGENT_SHIFT_PX along it (>= 0.75 spacings x tan 75
+    # = 11 px), so without the normal turn nothing is lent; with it (a plane:
+    # no turn) the band's points land on the plate's line in the slice
+    # (y = z tan 75), within a pixel's rounding and the second-order tolerance,
+    # and only those that move at most TANGENT_SHIFT_MAX_PX (the band's outer
+    # part, up to 2 spacings x tan 75 = 29 px, is not lent)
+    deg = 75
+    q = _tilted_plate(6000, deg)
+    lay = slab_layouts(q, slices=64, gamma=0.75, R=R)[2]
+    n, ok, turn = tangent.local_normals(q, turn=True)
+    plain = tangent.borrowed_pixels(lay, q, n, ok, R, 2.0)
+    far = tangent.borrowed_pixels(lay, q, n, ok, R, 2.0, turn=turn)
+    assert sum(len(b) for b in plain) == 0
+    tan = np.tan(np.radians(deg))
+    total = 0
+    for k, alpha in enumerate(lay.positions):
+        if len(far[k]):
+            total += len(far[k])
+            _, y = _dots_xy(far[k])
+            err = np.abs(y - alpha * tan) / PX
+            assert err.max() <= tangent.TANGENT_CURVE_TOL_PX + np.sqrt(0.5) + 0.05, (k, err)
+    d = np.abs(q[:, 2, None] - lay.positions[None, :])
+    inband = (d <= 2.0 * lay.spacing) & (d > lay.half_width)
+    move = d * tan / PX
+    assert (inband & (move <= tangent.TANGENT_SHIFT_MAX_PX - 0.5)).sum() <= total
+    assert total <= (inband & (move <= tangent.TANGENT_SHIFT_MAX_PX + 0.5)).sum()
+    assert 0 < total < inband.sum()
+
+
+def test_a_curved_surface_lends_no_farther_than_it_is_flat():
+    # on a sphere the moved dots stay within the second-order tolerance of the
+    # section (plus rounding and the tangent-plane error of the normals), and
+    # the small sphere, four times as curved, lends less far than the large one
+    shifts = []
+    for r in (0.2, 0.8):
+        q = _sphere(10000, r)
+        lay = slab_layouts(q, slices=64, gamma=0.75, R=R)[2]
+        n, ok, turn = tangent.local_normals(q, turn=True)
+        bor = tangent.borrowed_pixels(lay, q, n, ok, R, 2.0, turn=turn)
+        errs = []
+        for k, alpha in enumerate(lay.positions):
+            if len(bor[k]):
+                x, y = _dots_xy(bor[k])
+                rc = np.sqrt(max(r * r - alpha * alpha, 0.0))
+                errs.append(np.abs(np.hypot(x, y) - rc) / PX)
+        err = np.concatenate(errs)
+        assert np.percentile(err, 95) < 1.5, (r, np.percentile(err, 95))
+        kappa = np.median(turn) * PX
+        shifts.append(np.sqrt(2 * tangent.TANGENT_CURVE_TOL_PX / kappa))
+    assert shifts[0] < shifts[1] / 1.5

@@ -705,12 +705,14 @@ def observe_cloud(
     lending = params.borrow_spacings > 0 and len(q) <= tangent.TANGENT_MAX_POINTS
     if lending:
         with stage(timings, "slices: borrow along the tangent planes"):
-            normals, planar = tangent.local_normals(q, threads=min(workers, 2))
+            normals, planar, turn = tangent.local_normals(q, threads=min(workers, 2), turn=True)
             borrowed = [
-                tangent.borrowed_pixels(lay, q, normals, planar, R, params.borrow_spacings)
+                tangent.borrowed_pixels(
+                    lay, q, normals, planar, R, params.borrow_spacings, turn=turn
+                )
                 for lay in layouts
             ]
-            del normals, planar
+            del normals, planar, turn
 
     for a in range(3):
         with stage(timings, f"slices {AXIS_NAMES[a]}: rasterize"):

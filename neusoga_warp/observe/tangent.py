@@ -12,8 +12,16 @@ stacking axis) it does not move in the plane at all; on a sloped surface it
 moves by ``|w - alpha| tan(theta)``, the contour's own displacement.  So a
 slice's raster gets the dots of a band ``Params.borrow_spacings`` slice spacings
 on either side (default 2; the slab itself is gamma = 0.75), each
-where the surface would cross the slice, wherever that move is small
-(`TANGENT_SHIFT_PX`: that also bounds what a wrong normal can do to a dot).
+where the surface would cross the slice, wherever that move is small.
+How far a dot may move: `TANGENT_SHIFT_PX` anywhere, and farther where the
+surface is flat enough for its tangent plane to stay on it: a plane is off a
+surface of curvature ``kappa`` by ``s^2 kappa / 2`` after a move ``s``, so
+a point moves up to ``sqrt(2 TANGENT_CURVE_TOL_PX / kappa)`` (at most
+`TANGENT_SHIFT_MAX_PX`), ``kappa`` being how fast the normals turn among
+its neighbours (`normal_turn`).  A wall at an angle to every stack (a bowl, a
+lampshade, a tilted plate) is then dotted densely along its section in the
+slices that see it nearly face-on, where its own slab holds a sparse scatter
+(README design notes, "Dots moved as far as the surface is flat").
 The fit (`fit.fit_rings`) still reads the points themselves.
 
 Normals are the smallest principal axis of each point's `NORMAL_K`
@@ -38,8 +46,14 @@ from __future__ import annotations
 import numpy as np
 
 #: a lent point joins a slice only where its move along its tangent plane onto the
-#: slice plane is at most this, px
+#: slice plane is at most this, px, or, where its neighbours' normals turn
+#: slowly, as far as TANGENT_CURVE_TOL_PX allows (`borrowed_pixels`)
 TANGENT_SHIFT_PX = 1.5
+#: ... the farthest a lent point moves where the surface is flat, px
+TANGENT_SHIFT_MAX_PX = 16.0
+#: ... the most a moved point may be off the surface to second order, px (0.5
+#: and 1 px: chair_0001's seat and legs bulge, its F@0.5% 0.927 -> 0.85)
+TANGENT_CURVE_TOL_PX = 0.25
 #: neighbours of a point's local plane (and the stray tests' scale)
 NORMAL_K = 16
 #: where that plane's normal is ill-defined, the neighbourhoods tried (`local_normals`;
@@ -148,10 +162,15 @@ def _lends(normals, lam, mean, cov, dist, k: int) -> np.ndarray:
 
 
 def local_normals(
-    q: np.ndarray, k: int = NORMAL_K, threads: int = 1, scales: tuple = NORMAL_SCALES
+    q: np.ndarray,
+    k: int = NORMAL_K,
+    threads: int = 1,
+    scales: tuple = NORMAL_SCALES,
+    turn: bool = False,
 ):
     """(n, 3) unit normals of the points' local planes and (n,) bool: defined (the
-    neighbours are not all at one spot).
+    neighbours are not all at one spot); with ``turn``, also the (n,)
+    `normal_turn` of each point over its ``k`` nearest neighbours.
 
     A point's plane is the principal plane of its ``k`` nearest neighbours,
     unless that plane's normal is ill-defined (its smallest principal variance
@@ -191,7 +210,21 @@ def local_normals(
             take = sc < best[0]
             best[0][take], best[1][take] = sc[take], nrm[take]
         normals[redo] = best[1]
+    if turn:
+        return normals, ok, normal_turn(normals, idx, dist)
     return normals, ok
+
+
+def normal_turn(normals: np.ndarray, idx: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """(n,) how fast each point's normal turns among its neighbours: the angles
+    to their (unoriented) normals over their distances, ``sum theta_j / sum d_j``
+    for the neighbours ``idx`` (n, k) at ``dist`` (the first column, the point
+    itself, is skipped).  A curvature estimate in 1 / (units of ``dist``): about
+    ``1 / r`` on a sphere of radius ``r``, 0 on a plane (sampled on one face or
+    on both: the normals are unoriented)."""
+    c = np.abs(np.einsum("ni,nki->nk", normals, normals[idx[:, 1:]]))
+    theta = np.arccos(np.minimum(c, 1.0))
+    return theta.sum(axis=1) / np.maximum(dist[:, 1:].sum(axis=1), 1e-300)
 
 
 def borrowed_pixels(
@@ -202,10 +235,13 @@ def borrowed_pixels(
     R: int,
     band_spacings: float,
     shift_px: float | None = None,
+    turn: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """For each slice of the layout ``lay``: the flat pixel indices of the points
     of its band outside its own slab, moved along their tangent planes onto the
-    slice plane (only those that move at most ``shift_px``)."""
+    slice plane (only those that move at most ``shift_px``, or, given the
+    points' `normal_turn` ``turn``, at most ``sqrt(2 TANGENT_CURVE_TOL_PX /
+    turn)`` within ``[shift_px, TANGENT_SHIFT_MAX_PX]``)."""
     from ..reference.psps import PLANE_AXES
     from .raster import pixel_index
 
@@ -233,14 +269,19 @@ def borrowed_pixels(
     b1 = np.searchsorted(wl, lay.positions + hw, side="right")
     s0 = np.searchsorted(wl, lay.positions - lay.half_width, side="left")
     s1 = np.searchsorted(wl, lay.positions + lay.half_width, side="right")
-    limit = shift_px * p
+    limit = np.full(len(rows), shift_px * p)
+    if turn is not None:
+        # a move s along the tangent plane lands s^2 kappa / 2 off the surface
+        kappa = turn[rows] * p  # per pixel
+        far = np.sqrt(2.0 * TANGENT_CURVE_TOL_PX / np.maximum(kappa, 1e-300))
+        limit = np.clip(far, shift_px, max(shift_px, TANGENT_SHIFT_MAX_PX)) * p
     for k, alpha in enumerate(lay.positions):
         parts = []
         for r0, r1 in ((b0[k], s0[k]), (s1[k], b1[k])):  # the band outside the slab
             if r1 <= r0:
                 continue
             dw = alpha - wl[r0:r1]
-            keep = np.abs(dw) * slope[r0:r1] <= limit
+            keep = np.abs(dw) * slope[r0:r1] <= limit[r0:r1]
             if not keep.any():
                 continue
             sel = np.flatnonzero(keep) + r0
