@@ -52,7 +52,8 @@ TANGENT_SHIFT_PX = 1.5
 #: ... the farthest a lent point moves where the surface is flat, px
 TANGENT_SHIFT_MAX_PX = 16.0
 #: ... the most a moved point may be off the surface to second order, px (0.5
-#: and 1 px: chair_0001's seat and legs bulge, its F@0.5% 0.927 -> 0.85)
+#: and 1 px: chair_0001's F@0.5% 0.927 -> 0.85, at 1 px its precision at 0.5%
+#: 0.89 -> 0.75; README "Issue 14, round 17")
 TANGENT_CURVE_TOL_PX = 0.25
 #: neighbours of a point's local plane (and the stray tests' scale)
 NORMAL_K = 16
@@ -220,8 +221,10 @@ def normal_turn(normals: np.ndarray, idx: np.ndarray, dist: np.ndarray) -> np.nd
     to their (unoriented) normals over their distances, ``sum theta_j / sum d_j``
     for the neighbours ``idx`` (n, k) at ``dist`` (the first column, the point
     itself, is skipped).  A curvature estimate in 1 / (units of ``dist``): about
-    ``1 / r`` on a sphere of radius ``r``, 0 on a plane (sampled on one face or
-    on both: the normals are unoriented)."""
+    ``1 / r`` on a sphere of radius ``r``, about 0 on a plane sampled on one
+    face.  It reads the normals' scatter as curvature too: on a wall sampled on
+    both faces every neighbourhood mixes the two, and a 3 px wall reads like a
+    sphere of radius 0.75 (`tests/test_tangent.py`)."""
     c = np.abs(np.einsum("ni,nki->nk", normals, normals[idx[:, 1:]]))
     theta = np.arccos(np.minimum(c, 1.0))
     return theta.sum(axis=1) / np.maximum(dist[:, 1:].sum(axis=1), 1e-300)
