@@ -287,7 +287,7 @@ def test_normal_turn_is_the_curvature():
     assert np.median(turn) < 0.1, np.median(turn)  # a sphere of r = 0.8: 1.25
     # a wall sampled on both faces 3 px apart: each neighbourhood holds both, and
     # the normals scatter as much as on a sphere of r ~ 0.75 (measured 1.35):
-    # such a wall still lends ~7 px far, not the cap
+    # such a wall still lends ~5 px far (~7 px at a 0.25 px tolerance), not the cap
     q = _plate(8000, thick=3 * PX)
     _, _, turn = tangent.local_normals(q, turn=True)
     reach = np.sqrt(2 * tangent.TANGENT_CURVE_TOL_PX / (np.median(turn) * PX))

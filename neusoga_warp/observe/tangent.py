@@ -53,8 +53,9 @@ TANGENT_SHIFT_PX = 1.5
 TANGENT_SHIFT_MAX_PX = 16.0
 #: ... the most a moved point may be off the surface to second order, px (0.5
 #: and 1 px: chair_0001's F@0.5% 0.927 -> 0.85, at 1 px its precision at 0.5%
-#: 0.89 -> 0.75; README "Issue 14, round 17")
-TANGENT_CURVE_TOL_PX = 0.25
+#: 0.89 -> 0.75; 0.25 px: the desk's F@1% 0.850 -> 0.841; README "Issue 14,
+#: round 17")
+TANGENT_CURVE_TOL_PX = 0.15
 #: neighbours of a point's local plane (and the stray tests' scale)
 NORMAL_K = 16
 #: where that plane's normal is ill-defined, the neighbourhoods tried (`local_normals`;
