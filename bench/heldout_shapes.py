@@ -49,6 +49,18 @@ def out_dir(argv, script: str) -> Path | None:
     return out
 
 
+def write_plys(argv, script: str, shapes) -> int:
+    """A shape script's whole job: ``shapes()`` ({name: mesh}) written as NAME.ply into
+    its `out_dir`, one line each; the exit status (2 without OUT_DIR)."""
+    out = out_dir(argv, script)
+    if out is None:
+        return 2
+    for name, mesh in shapes().items():
+        mesh.export(out / f"{name}.ply")
+        print(f"{name}: {len(mesh.faces)} faces, watertight={mesh.is_watertight}")
+    return 0
+
+
 def main(argv=None) -> int:
     out = out_dir(argv, "heldout_shapes.py")
     if out is None:

@@ -79,15 +79,9 @@ def shapes() -> dict:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parent))  # (heldout_shapes.py)
-    from heldout_shapes import out_dir
+    from heldout_shapes import write_plys
 
-    out = out_dir(argv, "thinwall_shapes.py")
-    if out is None:
-        return 2
-    for name, mesh in shapes().items():
-        mesh.export(out / f"{name}.ply")
-        print(f"{name}: {len(mesh.faces)} faces, watertight={mesh.is_watertight}")
-    return 0
+    return write_plys(argv, "thinwall_shapes.py", shapes)
 
 
 if __name__ == "__main__":

@@ -108,15 +108,9 @@ def shapes() -> dict:
 
 
 def main(argv=None) -> int:
-    from heldout_shapes import out_dir
+    from heldout_shapes import write_plys
 
-    folder = out_dir(argv, "unseen_shapes.py")
-    if folder is None:
-        return 2
-    for name, mesh in shapes().items():
-        mesh.export(folder / f"{name}.ply")
-        print(f"{name}: {len(mesh.faces)} faces, watertight={mesh.is_watertight}")
-    return 0
+    return write_plys(argv, "unseen_shapes.py", shapes)
 
 
 if __name__ == "__main__":
