@@ -435,3 +435,74 @@ def test_polygon_bound_is_the_fewest_balanced_vertices():
         n = pb.circle_bound(np.array([r]), e)
         assert deviation(r, n) <= e + 1e-9 < deviation(r, n - 1)
     assert pb.circle_bound(np.array([100.0, 30.0]), 1.0) == 16 + 9
+
+
+# -- the coarser smoothing where the solid is thick (fit._thick_smoothed) --------------
+def _traced(mask):
+    """A mask's one traced ring, resampled and smoothed as `fit_ring` starts (pixel units)."""
+    from neusoga_warp.observe.fit import SMOOTH_PX, STEP_PX, _resample, _smooth_periodic
+
+    (ring,) = mask_to_rings(mask, simplify_px=0.0, raster=R)
+    c = _resample(ring / P, STEP_PX)
+    return c, _smooth_periodic(c, SMOOTH_PX / STEP_PX)
+
+
+def _depth(mask):
+    """Distance (px) to the outside of ``mask`` at any (k, 2) pixel-unit position."""
+    from scipy import ndimage
+
+    dist = ndimage.distance_transform_edt(np.pad(mask, 1))
+
+    def depth(xy):  # pixel (i, j) has its centre at i + 0.5 - R / 2; the pad shifts by 1
+        return ndimage.map_coordinates(dist, (xy + R / 2 + 0.5).T, order=1)
+
+    return depth
+
+
+def _roughness(ring):
+    """RMS of the second difference of the radius along a ring: the pixel-scale ripple."""
+    return float(np.sqrt(np.mean(np.diff(np.hypot(*ring.T), 2) ** 2)))
+
+
+def test_thick_smoothing_takes_the_pixel_steps_off_a_disc_without_shrinking_it():
+    from neusoga_warp.observe.fit import THICK_SMOOTH_PX, _thick_smoothed
+
+    assert THICK_SMOOTH_PX == 4.0
+    ij = np.arange(R) + 0.5 - R / 2
+    for r0 in (20.0, 38.4, 80.0):  # px
+        mask = np.hypot(*np.meshgrid(ij, ij, indexing="ij")) <= r0
+        c, fine = _traced(mask)
+        thick = _thick_smoothed(c, fine, _depth(mask), np.zeros(len(c), bool))
+        # the raster's steps: the 2 px smoothing leaves a ripple the 4 px one halves
+        assert _roughness(thick) < 0.6 * _roughness(fine), (_roughness(thick), _roughness(fine))
+        # ... and no shrinking: the traced ring's mean radius (a 2 px Gaussian shrinks
+        # it by ~sigma^2 / 2r, a plain 4 px one would by 4x that)
+        rc, rf, rt = (np.hypot(*x.T).mean() for x in (c, fine, thick))
+        assert abs(rt - rc) < 0.02, (r0, rt, rc)
+        assert rc - rf > 0.015, (r0, rc, rf)
+
+
+def test_thick_smoothing_leaves_thin_parts_and_corners_alone():
+    from neusoga_warp.observe.fit import STEP_PX, THICK_SMOOTH_PX, _thick_smoothed
+
+    # a 3 px strip: 1.5 px deep, far below THICK_SMOOTH_PX: the fine smoothing, exactly
+    mask = np.zeros((R, R), bool)
+    mask[100:103, 60:200] = True
+    c, fine = _traced(mask)
+    none = np.zeros(len(c), bool)
+    np.testing.assert_array_equal(_thick_smoothed(c, fine, _depth(mask), none), fine)
+    # a 60 px disc with two samples marked sharp (corners, to the fit): around them
+    # the ring keeps the fine smoothing (the weight is 0 within 2 * THICK_SMOOTH_PX,
+    # then smoothed: a few per cent of the move at the corner itself)
+    ij = np.arange(R) + 0.5 - R / 2
+    mask = np.hypot(*np.meshgrid(ij, ij, indexing="ij")) <= 60.0
+    c, fine = _traced(mask)
+    sharp = np.zeros(len(c), bool)
+    sharp[[10, len(c) // 2]] = True
+    out = _thick_smoothed(c, fine, _depth(mask), sharp)
+    g = round(2.0 * THICK_SMOOTH_PX / STEP_PX)
+    move = np.hypot(*(out - fine).T)
+    typical = np.median(move[3 * g : len(c) // 2 - 3 * g])
+    assert typical > 0.005, typical
+    for i in (10, len(c) // 2):
+        assert move[i - 1 : i + 2].max() < min(0.2 * typical, 0.01), (move[i - 1 : i + 2], typical)

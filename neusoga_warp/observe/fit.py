@@ -7,8 +7,9 @@ outside the boundary points on average, and a sloped surface shows as steps.
 as a short control polygon:
 
 1. **resample and smooth.**  Each ring is resampled at ``STEP_PX`` along its
-   arc length and smoothed by a circular Gaussian (``SMOOTH_PX``), which takes
-   the staircase out; tangents and outward normals come from the smoothed
+   arc length and smoothed by a circular Gaussian (``SMOOTH_PX``; where the
+   solid is thick, ``THICK_SMOOTH_PX`` without shrinking, `_thick_smoothed`),
+   which takes the staircase out; tangents and outward normals come from the smoothed
    curve (outer rings run counter-clockwise and holes clockwise, SPEC 2, so
    ``(t_v, -t_u)`` points out of the solid for both).
 2. **offset along the normal to the points.**  For every sample, the points
@@ -54,6 +55,8 @@ from .simplify import polygon_keep
 
 STEP_PX = 1.5  # resampling step along each ring, pixels (0.75 until issue 15 round 9: README)
 SMOOTH_PX = 2.0  # Gaussian smoothing of the traced ring, pixels (sigma along the arc)
+#: ... and where the solid is thick, this much (`_thick_smoothed`; 0: SMOOTH_PX everywhere)
+THICK_SMOOTH_PX = 4.0
 OFFSET_SMOOTH_PX = 2.0  # smoothing of the fitted offsets along the ring, pixels (at least)
 OFFSET_SMOOTH_SPACINGS = 2.0  # ... and at least this many point spacings
 CORNER_WINDOW_PX = 2.5  # half-window of the turning angle, pixels
@@ -235,6 +238,11 @@ def fit_ring(
     c = _resample(ring, STEP_PX)
     m = len(c)
     s = _smooth_periodic(c, SMOOTH_PX / STEP_PX)
+    kw = max(2, round(CORNER_WINDOW_PX / STEP_PX))
+    # corners are read on the fine smoothing (the coarse one would round them off)
+    turn = np.abs(_turning(s, kw))
+    if depth is not None and THICK_SMOOTH_PX > SMOOTH_PX and m > 6 * kw:
+        s = _thick_smoothed(c, s, depth, turn > math.radians(corner_deg))
     tan, nrm = _frame(s)
     fitted = s
     bridged = None
@@ -290,8 +298,6 @@ def fit_ring(
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
             fitted, bridged = _bridge_gaps(fitted, np.isfinite(near_pt))
     # corners: local maxima of |turning| above the threshold
-    kw = max(2, round(CORNER_WINDOW_PX / STEP_PX))
-    turn = np.abs(_turning(s, kw))
     thr = math.radians(corner_deg)
     corners = []
     if m > 6 * kw:
@@ -323,6 +329,45 @@ def fit_ring(
             i1 += m
         chains.append(np.arange(i0, i1 + 1) % m)
     return fitted, corners, chains
+
+
+def _thick_smoothed(c: np.ndarray, s: np.ndarray, depth, sharp: np.ndarray) -> np.ndarray:
+    """The traced ring ``c`` (samples every `STEP_PX`) smoothed at `THICK_SMOOTH_PX` where the
+    solid behind it is thick, at `SMOOTH_PX` (``s``) elsewhere.
+
+    The fit moves each sample of the smoothed ring along its normal by an
+    offset that is itself smoothed along the ring (`_spread_offsets`), so the
+    fitted curve keeps the smoothed ring's detail finer than that smoothing:
+    what a 2 px smoothing leaves of the raster's pixel steps.  Where the
+    solid is thick (its depth, probed along the inward normal, reaches
+    ``2 * THICK_SMOOTH_PX``) the ring is smoothed at `THICK_SMOOTH_PX` instead,
+    without shrinking: one Gaussian pass ``g`` and the correction ``2 g - g(g)``
+    (a circle of radius r then moves by O(sigma^4 / r^3), not sigma^2 / (2 r)).
+    The weight ramps from 0 at a depth of `THICK_SMOOTH_PX` to 1 at twice
+    that, is set to 0 within ``2 * THICK_SMOOTH_PX`` of a sample whose turning
+    passes the corner angle (``sharp``: corners stay sharp) and is then
+    smoothed along the ring at the same scale (a corner keeps all but a few
+    per cent of its fine smoothing).  Thin parts and small rings keep the fine
+    smoothing.
+    """
+    sg = THICK_SMOOTH_PX / STEP_PX
+    m = len(c)
+    _, nrm = _frame(s)
+    steps = np.arange(1.0, 2.0 * THICK_SMOOTH_PX + 1.0 + 1e-9)
+    probe = s[:, None, :] - steps[None, :, None] * nrm[:, None, :]
+    half = depth(probe.reshape(-1, 2)).reshape(m, len(steps)).max(axis=1)
+    wgt = np.clip(half / THICK_SMOOTH_PX - 1.0, 0.0, 1.0)
+    if sharp.any():
+        g = round(2.0 * sg)
+        wgt[sliding_window_view(_circular_pad(sharp, g), 2 * g + 1).any(axis=1)] = 0.0
+    if not wgt.any():
+        return s
+    # the weight and the ring's first pass in one transform (the same values as one by one)
+    first = _smooth_rows(np.stack([c[:, 0], c[:, 1], wgt]), np.array([sg]))[0]
+    wgt = np.clip(first[2], 0.0, 1.0)
+    coarse = first[:2].T
+    coarse = 2.0 * coarse - _smooth_periodic(coarse, sg)
+    return s + wgt[:, None] * (coarse - s)
 
 
 def _snap_corners(fitted: np.ndarray, corners: list[int], kw: int) -> np.ndarray:
@@ -632,10 +677,9 @@ def fit_rings(
         w = None if w is None else w[keep]
     if uv is not None and len(uv) >= 3:
         pts = np.asarray(uv, dtype=np.float64) / pixel
-        # a large image (a view of 10^5 points): the unbalanced tree builds ~2x
-        # faster and queries no slower (the same exact neighbours)
-        big = len(pts) > 20000
-        tree = cKDTree(pts, balanced_tree=not big, compact_nodes=not big)
+        # the unbalanced tree builds faster (~2x for a view of 10^5 points, 1.5x for a
+        # slab of 6,000) and queries about as fast: the same exact neighbours
+        tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
         # the median nearest-neighbour distance of at most ~SPACING_QUERIES points
         # (every k-th): the median of all of them to well under 1% (a 100k-point view:
         # 0.3 s of queries -> 6 ms)
