@@ -437,6 +437,30 @@ def test_polygon_bound_is_the_fewest_balanced_vertices():
     assert pb.circle_bound(np.array([100.0, 30.0]), 1.0) == 16 + 9
 
 
+def test_spline_chains_counts_the_fewest_spline_points():
+    # bench/spline_chains.py: a smooth 100 px half circle needs far fewer cubic
+    # B-spline control points than Douglas-Peucker vertices at 0.5 px; a chain with a
+    # 1 px zigzag of 6 px period (detail at the tolerance's scale) gets no fewer
+    import importlib.util
+
+    from neusoga_warp.observe.simplify import approximate_polygon
+
+    root = FIXTURES.parents[1]
+    spec = importlib.util.spec_from_file_location("sc", root / "bench" / "spline_chains.py")
+    sc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sc)
+    th = np.linspace(0.0, np.pi, 400)
+    arc = 100.0 * np.stack([np.cos(th), np.sin(th)], axis=1)
+    dp = len(approximate_polygon(arc, 0.5)) - 1
+    n = sc.fewest_spline_points(arc, 0.5, dp)
+    assert n <= dp / 3, (n, dp)
+    assert sc.spline_fits(arc, n + 1, 0.5) and not sc.spline_fits(arc, n, 0.5)
+    x = np.linspace(0.0, 120.0, 241)
+    zig = np.stack([x, 1.2 * np.abs(((x / 3.0) % 2.0) - 1.0)], axis=1)
+    dp = len(approximate_polygon(zig, 0.5)) - 1
+    assert sc.fewest_spline_points(zig, 0.5, dp) == dp
+
+
 # -- the coarser smoothing where the solid is thick (fit._thick_smoothed) --------------
 def _traced(mask):
     """A mask's one traced ring, resampled and smoothed as `fit_ring` starts (pixel units)."""
