@@ -351,11 +351,16 @@ def _thick_smoothed(c: np.ndarray, s: np.ndarray, depth, sharp: np.ndarray) -> n
     smoothing.
     """
     sg = THICK_SMOOTH_PX / STEP_PX
-    m = len(c)
     _, nrm = _frame(s)
     steps = np.arange(1.0, 2.0 * THICK_SMOOTH_PX + 1.0 + 1e-9)
-    probe = s[:, None, :] - steps[None, :, None] * nrm[:, None, :]
-    half = depth(probe.reshape(-1, 2)).reshape(m, len(steps)).max(axis=1)
+    # the deepest step first: where it reaches 2 * THICK_SMOOTH_PX the weight is 1
+    # whatever the others give, so only the other samples probe every step
+    half = depth(s - steps[-1] * nrm)
+    rest = np.flatnonzero(half < 2.0 * THICK_SMOOTH_PX)
+    if len(rest):
+        probe = s[rest, None, :] - steps[None, :-1, None] * nrm[rest, None, :]
+        more = depth(probe.reshape(-1, 2)).reshape(len(rest), len(steps) - 1).max(axis=1)
+        half[rest] = np.maximum(half[rest], more)
     wgt = np.clip(half / THICK_SMOOTH_PX - 1.0, 0.0, 1.0)
     if sharp.any():
         g = round(2.0 * sg)
