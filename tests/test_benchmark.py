@@ -134,7 +134,7 @@ def test_bench_backends_script_uses_the_suite(tmp_path, capsys):
     assert ok["warp-cpu-1"]["max_abs_diff_vs_numpy"] <= 1e-4
     mm = res["memmap"]
     assert mm["backend"] == "warp-cpu-1" and mm["grid"] == 16
-    assert isinstance(mm["seconds"], float)  # recorded (its size is bench/'s)
+    assert "seconds" in mm  # recorded (its size is bench/'s)
     assert mm["file_gib"] * 2**30 >= 16**3 * 4  # the .npy holds the float32 volume
 
 

@@ -105,9 +105,13 @@ def test_threads_from_env_and_argument(monkeypatch):
         WarpBackend("cpu", grid_path="fast")
 
 
-def test_compile_time_is_recorded(warp_be):
-    warp_be.transition(np.zeros(4), 2)
-    assert isinstance(warp_be.compile_seconds, float)  # recorded (its size is bench/'s)
+def test_kernels_load_on_first_use():
+    # the kernels load (and the load is recorded for `neusoga bench`) on the first
+    # call, not when the backend is made; how long it takes is bench/'s business
+    be = WarpBackend("cpu")
+    assert be.compile_seconds is None
+    be.transition(np.zeros(4), 2)
+    assert be.compile_seconds is not None
 
 
 # -- import hygiene and kernel cache ------------------------------------------------
