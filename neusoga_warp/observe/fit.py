@@ -289,8 +289,7 @@ def fit_ring(
             # normal, where the ring moves inward (elsewhere the limit, <= 0, is moot)
             inward = np.flatnonzero(~(off > 0.0))
             steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
-            probe = s[inward, None, :] - steps[None, :, None] * nrm[inward, None, :]
-            half = depth(probe.reshape(-1, 2)).reshape(len(inward), len(steps)).max(axis=1)
+            half = _deepest(depth, s[inward], nrm[inward], steps)
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
         fitted = s + off[:, None] * nrm
@@ -331,6 +330,13 @@ def fit_ring(
     return fitted, corners, chains
 
 
+def _deepest(depth, xy: np.ndarray, nrm: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """(m,) the largest ``depth`` (`fit_rings`' distance to the outside of the solid) at
+    ``steps`` px along the inward normal (``-nrm``) of each of the ``xy`` (m, 2)."""
+    probe = xy[:, None, :] - steps[None, :, None] * nrm[:, None, :]
+    return depth(probe.reshape(-1, 2)).reshape(len(xy), len(steps)).max(axis=1)
+
+
 def _thick_smoothed(c: np.ndarray, s: np.ndarray, depth, sharp: np.ndarray) -> np.ndarray:
     """The traced ring ``c`` (samples every `STEP_PX`) smoothed at `THICK_SMOOTH_PX` where the
     solid behind it is thick, at `SMOOTH_PX` (``s``) elsewhere.
@@ -355,12 +361,10 @@ def _thick_smoothed(c: np.ndarray, s: np.ndarray, depth, sharp: np.ndarray) -> n
     steps = np.arange(1.0, 2.0 * THICK_SMOOTH_PX + 1.0 + 1e-9)
     # the deepest step first: where it reaches 2 * THICK_SMOOTH_PX the weight is 1
     # whatever the others give, so only the other samples probe every step
-    half = depth(s - steps[-1] * nrm)
+    half = _deepest(depth, s, nrm, steps[-1:])
     rest = np.flatnonzero(half < 2.0 * THICK_SMOOTH_PX)
     if len(rest):
-        probe = s[rest, None, :] - steps[None, :-1, None] * nrm[rest, None, :]
-        more = depth(probe.reshape(-1, 2)).reshape(len(rest), len(steps) - 1).max(axis=1)
-        half[rest] = np.maximum(half[rest], more)
+        half[rest] = np.maximum(half[rest], _deepest(depth, s[rest], nrm[rest], steps[:-1]))
     wgt = np.clip(half / THICK_SMOOTH_PX - 1.0, 0.0, 1.0)
     if sharp.any():
         g = round(2.0 * sg)
