@@ -68,14 +68,19 @@ def test_square_corners_stay_sharp():
     assert len(ring) <= 12
 
 
-def test_slab_fit_reads_the_section_at_the_slice():
-    # a sphere's points in a slab: the band spans the sections at z0 -+ half-width;
-    # the regression on w recovers the section at z0 (the raster takes the outer one)
+def _sphere_slab(z0=0.3):
+    """1,500 points of a 0.6-radius sphere in the slab |z - z0| <= 0.75 * 4 px."""
     rng = np.random.default_rng(5)
     v = rng.normal(size=(300000, 3))
     v = 0.6 * v / np.linalg.norm(v, axis=1, keepdims=True)
-    z0, hw = 0.3, 0.75 * 4 * P
-    sl = v[np.abs(v[:, 2] - z0) <= hw][:1500]
+    return v[np.abs(v[:, 2] - z0) <= 0.75 * 4 * P][:1500]
+
+
+def test_slab_fit_reads_the_section_at_the_slice():
+    # a sphere's points in a slab: the band spans the sections at z0 -+ half-width;
+    # the regression on w recovers the section at z0 (the raster takes the outer one)
+    z0 = 0.3
+    sl = _sphere_slab(z0)
     rt = np.sqrt(0.6**2 - z0**2)
     with_w = _fit(sl[:, :2], w=sl[:, 2] - z0)
     without = _fit(sl[:, :2])
@@ -530,3 +535,73 @@ def test_thick_smoothing_leaves_thin_parts_and_corners_alone():
     assert typical > 0.005, typical
     for i in (10, len(c) // 2):
         assert move[i - 1 : i + 2].max() < min(0.2 * typical, 0.01), (move[i - 1 : i + 2], typical)
+
+
+def _tilted_strip(slope, spacing_px=4.0, gamma=0.75, n=400, seed=12):
+    """A thin panel nearly parallel to the slices, in one slab: its mid-plane crosses
+    the slab plane along v = 0.1 + slope * w (u along the panel).  The fit's points
+    span +-1.5 spacings in w, the raster only the slab's +-gamma spacings."""
+    rng = np.random.default_rng(seed)
+    d = spacing_px * P
+    w = rng.uniform(-1.5 * d, 1.5 * d, n)
+    u = rng.uniform(-0.4, 0.4, n)
+    uv = np.stack([u, 0.1 + slope * w], axis=1)
+    raster = np.abs(w) <= gamma * d
+    sol = solidify(rasterize(uv[raster], R), radius_cap=6, chord_factor=2.0, sheet_px=1)
+    return uv, w, sol, mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+
+
+def test_fast_moving_thin_part_keeps_its_footprint():
+    # a panel 30 degrees off the slices moves 1 / tan(30) = 1.7 px per px of w: its
+    # section is a line (kept 3 px by the thin-part guard), its footprint over the
+    # slab's +-0.75 spacings (4 px) a band ~7 px wide; strips that thin a spacing
+    # apart would not meet in the PSPS blend, so the band is kept
+    from neusoga_warp.rings import signed_area
+
+    uv, w, sol, dense = _tilted_strip(1.0 / np.tan(np.radians(30.0)))
+    band = sol.mask.sum() / np.ptp(np.argwhere(sol.mask)[:, 0])  # mean width, px
+
+    def width(rings):
+        assert len(rings) == 1
+        return abs(signed_area(rings[0])) / np.ptp(rings[0][:, 0]) / P
+
+    kw = dict(pixel=P, w=w, solid=sol.mask)
+    section = width(fit_rings(dense, uv, **kw))  # no gamma: toward the section
+    kept = width(fit_rings(dense, uv, gamma=0.75, **kw))
+    assert band > 6.0
+    assert section < 0.8 * band, (section, band)
+    assert kept > 0.95 * band, (kept, band)
+
+
+def test_thick_slab_still_reads_the_section_with_gamma():
+    # the sphere slab of test_slab_fit_reads_the_section_at_the_slice: thick, so the
+    # footprint rule leaves the fit at the section
+    z0 = 0.3
+    sl = _sphere_slab(z0)
+    sol = solidify(rasterize(sl[:, :2], R), radius_cap=6, chord_factor=2.0, sheet_px=1)
+    dense = mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    kw = dict(pixel=P, w=sl[:, 2] - z0, solid=sol.mask)
+    a, b = fit_rings(dense, sl[:, :2], **kw), fit_rings(dense, sl[:, :2], gamma=0.75, **kw)
+    assert len(a) == len(b) == 1
+    np.testing.assert_array_equal(a[0], b[0])
+
+
+def test_panel_near_the_slices_is_whole_in_their_stack():
+    # a 0.01-thick plate 35 degrees off the z slices, 10k points: the z stack alone
+    # covers 0.89 of its mid-surface (field >= 0.5), 0.76 before the footprint rule
+    # (stripes across the plate); the fused field 0.992 (0.984 before)
+    import trimesh
+
+    from neusoga_warp.pipeline import build_model
+
+    R3 = trimesh.transformations.rotation_matrix(np.radians(35.0), [1, 0, 0])
+    plate = trimesh.creation.box((1.6, 1.6, 0.01))
+    plate.apply_transform(R3)
+    pts, _ = trimesh.sample.sample_surface(plate, 10000, seed=0)
+    model = build_model(pts, Params(consensus="vote"), workers=1)
+    u = np.random.default_rng(0).uniform(-0.6, 0.6, (4000, 2))
+    mid = np.c_[u, np.zeros(len(u))] @ R3[:3, :3].T
+    q = ((mid @ np.asarray(model.rotation).T) - model.center) / model.scale
+    parts = get_backend("numpy").evaluate_points(model, q, parts=True)
+    assert (parts["z"] >= 0.5).mean() > 0.86
+    assert (parts["field"] >= 0.5).mean() > 0.99

@@ -176,6 +176,7 @@ def trace_rings(
         outer=uv is not None and w is None,
         solid=solid,
         solid_offset=offset,
+        gamma=params.gamma,
     )
     return quantize_rings(rings, params.raster)
 

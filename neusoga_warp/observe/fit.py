@@ -222,6 +222,7 @@ def fit_ring(
     outer: bool = False,
     depth=None,
     bridge: bool = True,
+    gamma: float = 0.0,
 ) -> tuple[np.ndarray, list[int], list[np.ndarray]]:
     """One dense ring (pixel units) -> its fitted curve (m, 2), the indices of its corners,
     and the chains of curve indices between them that `fit_rings` reduces to the
@@ -234,6 +235,9 @@ def fit_ring(
 
     ``tree``: k-d tree of ``pts`` (pixel units) or None (no points: smoothing only);
     ``w``: the points' slab coordinate relative to the slice (pixels), or None.
+    ``gamma``: a slice's slab half-width in spacings (`Params.gamma`); above 0.5,
+    with ``w`` and ``depth``, a thin part that moves across the slices keeps its
+    raster footprint (`_footprint`); 0: off.
     """
     c = _resample(ring, STEP_PX)
     m = len(c)
@@ -263,6 +267,7 @@ def fit_ring(
         gt = np.where(near, np.exp(-0.5 * (t / sigma_t[:, None]) ** 2), 0.0)
         x = np.where(near, w[idx], 0.0) if w is not None else None
         off = np.zeros(m)
+        b = None  # the edge's slope against w (slices), for `_footprint`
         for _ in range(2):
             o = o0 - off[:, None]
             g = np.where(np.abs(o) < reach[:, None], gt, 0.0)
@@ -290,8 +295,12 @@ def fit_ring(
             inward = np.flatnonzero(~(off > 0.0))
             steps = np.arange(0.5, THICK_PROBE_PX + 1e-9, 0.5)
             half = _deepest(depth, s[inward], nrm[inward], steps)
+            raw = off
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
+            off = off.copy()
             off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
+            if gamma > 0.5 and b is not None and FOOTPRINT_MOVE_PX > 0:
+                off = _footprint(depth, s, nrm, raw, off, b, gamma, smooth)
         fitted = s + off[:, None] * nrm
         if bridge:
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
@@ -328,6 +337,77 @@ def fit_ring(
             i1 += m
         chains.append(np.arange(i0, i1 + 1) % m)
     return fitted, corners, chains
+
+
+#: `_footprint`: only samples that the fit moves inward by more than this are looked at, px
+FOOTPRINT_MOVE_PX = 1.0
+#: ... and the part's depth is probed this far along the inward normal, px
+FOOTPRINT_PROBE_PX = 16.0
+#: ... and both edges of a moving strip have fitted slopes of at least this, px per px of w
+FOOTPRINT_SLOPE = 0.2
+
+
+def _footprint(depth, s, nrm, raw, off, slope, gamma: float, smooth) -> np.ndarray:
+    """The fitted offsets ``off`` (m,), with a thin part that moves faster than its
+    own thickness from one slice to the next left on its raster footprint.
+
+    PSPS blends two sheets into a solid between their slices only where their
+    parts overlap.  A panel nearly parallel to the slices (a chair's back, in
+    the slices across it) is in each slab a strip whose section at the slice
+    is a few px wide and moves by more than that from one slice to the next:
+    the strips of neighbouring slices do not meet, and the field dips under
+    0.5 between them (stripes across the panel).  The slab's raster is the
+    part's footprint over ``+-gamma`` spacings, and the fit moves its edge in
+    to the section by ``-raw`` px: the edge moves ``-raw / gamma`` px per
+    spacing.  Where the section is thinner than that (twice the part's depth
+    from the raster edge, less the move) and the part moves across the
+    slices (the fitted slopes ``slope`` of the edge and of the edge across
+    the part, against w, have opposite signs and at least `FOOTPRINT_SLOPE`:
+    both edges shift the same way), the edge stays where the raster put it:
+    the footprints of neighbouring slices overlap by ``2 gamma - 1``
+    spacings, so their blend stays above 0.5 between them (the footprint
+    over half a spacing would only meet its neighbour's, at 0.5).  A part
+    whose two edges move in together (the tip of a thick part, a cylinder
+    cut near its top) is lofted as fitted.  The switch is smoothed along the
+    ring.
+    """
+    move = -raw
+    # (the slope test below needs |slope| >= FOOTPRINT_SLOPE here too: checked first)
+    cand = np.flatnonzero((move > FOOTPRINT_MOVE_PX) & (np.abs(slope) >= FOOTPRINT_SLOPE))
+    if len(cand) == 0:
+        return off
+    # thinner than the move per spacing: 2 (half - 0.5 - move) < move / gamma, i.e. the
+    # depth (the largest over the probes) stays under `top`; a part that reaches it at
+    # the probe nearest to it is not (most samples: one probe instead of all of them)
+    top = 0.5 + move[cand] * (1.0 + 0.5 / gamma)
+    first = np.clip(np.round(2.0 * top) / 2.0, 0.5, FOOTPRINT_PROBE_PX)
+    under = depth(s[cand] - first[:, None] * nrm[cand]) < top
+    cand, top = cand[under], top[under]
+    if len(cand) == 0:
+        return off
+    steps = np.arange(0.5, FOOTPRINT_PROBE_PX + 1e-9, 0.5)
+    half = _deepest(depth, s[cand], nrm[cand], steps)
+    fast = half < top
+    if not fast.any():
+        return off
+    # a panel's two edges shift the same way: along their opposite normals their
+    # offsets change with w in opposite senses (a tip narrows: the same sense)
+    cand, half = cand[fast], half[fast]
+    from scipy.spatial import cKDTree
+
+    across = s[cand] - (2.0 * half - 0.5)[:, None] * nrm[cand]
+    _, j = cKDTree(s).query(across, k=1)
+    bi, bj = slope[cand], slope[j]
+    fast = (bi * bj < 0.0) & (np.minimum(np.abs(bi), np.abs(bj)) >= FOOTPRINT_SLOPE)
+    if not fast.any():
+        return off
+    cand = cand[fast]
+    wgt = np.zeros(len(s))
+    wgt[cand] = 1.0
+    # smoothed like the offsets (x 1.05: the smoothing's regulariser leaves a long run
+    # of ones at 0.96)
+    wgt = np.clip(_spread_offsets(np.ones(len(s)), wgt, smooth) * 1.05, 0.0, 1.0)
+    return off + wgt * (np.maximum(off, 0.0) - off)
 
 
 def _deepest(depth, xy: np.ndarray, nrm: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -622,6 +702,7 @@ def fit_rings(
     solid: np.ndarray | None = None,
     solid_offset: tuple[int, int] = (0, 0),
     local: bool = True,
+    gamma: float = 0.0,
 ) -> list[np.ndarray]:
     """Dense traced rings (plane coordinates) -> control polygons fitted to the points ``uv``.
 
@@ -665,6 +746,12 @@ def fit_rings(
         point spacing *where each ring sample is* (`_local_spacing`: never
         below the image's median spacing) instead of that median alone
         (`Params.fit_spacing`).
+    gamma : float
+        For a slab (with ``w`` and ``solid``): its half-width in slice spacings
+        (`Params.gamma`). Above 0.5, a thin part that moves across the slices
+        faster than its own thickness keeps the raster's footprint instead of
+        its section (`_footprint`: the PSPS blend needs neighbouring sheets
+        that overlap); 0 (the default): every edge is fitted to the section.
 
     Returns
     -------
@@ -744,6 +831,7 @@ def fit_rings(
             corner_deg=corner_deg,
             outer=outer,
             depth=depth,
+            gamma=gamma if w is not None else 0.0,
         )
         for r in rings
     ]
