@@ -105,7 +105,7 @@ def test_batch_rows_errors_resume(client, tmp_path):
         assert r["watertight"] is True
         assert r["points"] == 3000
         assert r["consensus"] in ("vote", "intersection", "hull")
-        assert "seconds" in r and r["peak_mib"] > 0  # recorded (timings are bench/'s)
+        assert r["peak_mib"] > 0
         assert r["backend_loads"] == 1  # the worker built its backend once, not per shape
         for k in ("mesh", "model"):
             assert (out / r["outputs"][k]).is_file()

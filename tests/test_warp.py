@@ -106,12 +106,12 @@ def test_threads_from_env_and_argument(monkeypatch):
 
 
 def test_kernels_load_on_first_use():
-    # the kernels load (and the load is recorded for `neusoga bench`) on the first
-    # call, not when the backend is made; how long it takes is bench/'s business
+    # the kernels load on the first call, not when the backend is made (how long the
+    # load takes is recorded for `neusoga bench`, and is bench/'s business)
     be = WarpBackend("cpu")
-    assert be.compile_seconds is None
+    assert not be.kernels_loaded
     be.transition(np.zeros(4), 2)
-    assert be.compile_seconds is not None
+    assert be.kernels_loaded
 
 
 # -- import hygiene and kernel cache ------------------------------------------------

@@ -266,6 +266,11 @@ class WarpBackend(KernelBackend):
         return infos
 
     @property
+    def kernels_loaded(self) -> bool:
+        """Whether the kernels have been compiled or loaded yet (`kernels`: on first use)."""
+        return self._kernels is not None
+
+    @property
     def kernels(self):
         """The `neusoga_warp.kernels.warp_field` module, compiled and loaded on first use."""
         if self._kernels is None:

@@ -300,7 +300,9 @@ def fit_ring(
             off = off.copy()
             off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
             if gamma > 0.5 and b is not None and FOOTPRINT_MOVE_PX > 0:
-                off = _footprint(depth, s, nrm, raw, off, b, gamma, smooth)
+                near = np.zeros(m)
+                near[inward] = half  # the depth over the first THICK_PROBE_PX, probed
+                off = _footprint(depth, s, nrm, raw, off, b, gamma, smooth, near)
         fitted = s + off[:, None] * nrm
         if bridge:
             near_pt, _ = tree.query(fitted, k=1, distance_upper_bound=BRIDGE_NEAR_PX)
@@ -347,7 +349,7 @@ FOOTPRINT_PROBE_PX = 16.0
 FOOTPRINT_SLOPE = 0.2
 
 
-def _footprint(depth, s, nrm, raw, off, slope, gamma: float, smooth) -> np.ndarray:
+def _footprint(depth, s, nrm, raw, off, slope, gamma: float, smooth, near) -> np.ndarray:
     """The fitted offsets ``off`` (m,), with a thin part that moves faster than its
     own thickness from one slice to the next left on its raster footprint.
 
@@ -369,7 +371,9 @@ def _footprint(depth, s, nrm, raw, off, slope, gamma: float, smooth) -> np.ndarr
     over half a spacing would only meet its neighbour's, at 0.5).  A part
     whose two edges move in together (the tip of a thick part, a cylinder
     cut near its top) is lofted as fitted.  The switch is smoothed along the
-    ring.
+    ring.  ``near``: the depth probed 0.5 .. `THICK_PROBE_PX` px in (the
+    thin-part guard's, for every sample moved in), which the probe here
+    continues from.
     """
     move = -raw
     # (the slope test below needs |slope| >= FOOTPRINT_SLOPE here too: checked first)
@@ -380,13 +384,19 @@ def _footprint(depth, s, nrm, raw, off, slope, gamma: float, smooth) -> np.ndarr
     # depth (the largest over the probes) stays under `top`; a part that reaches it at
     # the probe nearest to it is not (most samples: one probe instead of all of them)
     top = 0.5 + move[cand] * (1.0 + 0.5 / gamma)
+    # (the guard's probes already reach it, or the one nearest to it does: not thin)
+    under = near[cand] < top
+    cand, top = cand[under], top[under]
+    if len(cand) == 0:
+        return off
     first = np.clip(np.round(2.0 * top) / 2.0, 0.5, FOOTPRINT_PROBE_PX)
     under = depth(s[cand] - first[:, None] * nrm[cand]) < top
     cand, top = cand[under], top[under]
     if len(cand) == 0:
         return off
-    steps = np.arange(0.5, FOOTPRINT_PROBE_PX + 1e-9, 0.5)
-    half = _deepest(depth, s[cand], nrm[cand], steps)
+    # the steps past the guard's (the same 0.5 px grid)
+    steps = np.arange(THICK_PROBE_PX + 0.5, FOOTPRINT_PROBE_PX + 1e-9, 0.5)
+    half = np.maximum(near[cand], _deepest(depth, s[cand], nrm[cand], steps))
     fast = half < top
     if not fast.any():
         return off
