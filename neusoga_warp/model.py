@@ -29,7 +29,7 @@ FORMAT_VERSION = 2
 VIEW_NAMES = ("side", "front", "top")  # views along x, y, z (SPEC 5)
 AXIS_NAMES = ("x", "y", "z")
 FRAMES = ("axes", "pca")  # Params.frame: the world axes, or the cloud's principal axes
-HOLES = ("nested", "fill")  # Params.holes: slices' holes by nesting, or every enclosure filled
+HOLES = ("compartments", "nested", "fill")  # Params.holes (see there)
 FITS = ("points", "raster")  # Params.fit: rings fitted to the points, or the raster contour
 #: Params.fit_spacing: the fit's reach and smoothing follow the point spacing where each
 #: ring sample is ("local", never below the image's median) or that median alone ("global")
@@ -143,9 +143,11 @@ class Params:
     # with uneven density reaches farther), "global" = the image's median spacing
     fit_spacing: str = "local"
     # slices' holes: "nested" = a region inside a boundary inside an enclosed region is a
-    # hole (even-odd nesting of the dotted boundaries, observe.nesting); "fill" = SPEC
-    # 6.4 as written, everything enclosed is solid
-    holes: str = "nested"
+    # hole (even-odd nesting of the dotted boundaries, observe.nesting); "compartments" =
+    # nested, and the compartments a panel-built cabinet's shelves divide it into are
+    # open (observe.nesting.compartment_cells, decided across each stack's slices);
+    # "fill" = SPEC 6.4 as written, everything enclosed is solid
+    holes: str = "compartments"
     # a slice's raster also holds the points within this many slice spacings of it,
     # each moved along its local tangent plane onto the slice plane where that move
     # is at most observe.tangent.TANGENT_SHIFT_PX, or farther where the surface is

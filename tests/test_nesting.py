@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 from synthetic import torus
 
 from neusoga_warp.model import Model, Params
@@ -89,7 +90,7 @@ def test_nested_holes_needs_two_levels():
     assert not h.any()
 
 
-@pytest.mark.parametrize("holes", ["nested", "fill"])
+@pytest.mark.parametrize("holes", ["compartments", "nested", "fill"])
 def test_torus_z_slices(holes):
     pts, _ = torus(10000, np.random.default_rng(3))
     model, _ = observe_cloud(pts, Params(holes=holes), workers=1)
@@ -97,7 +98,7 @@ def test_torus_z_slices(holes):
     two = sum(len(s.rings) == 2 for s in st.sheets)
     # the torus' z-sections through its hole are annuli (an outer ring and a hole);
     # filled, every one is a disc
-    if holes == "nested":
+    if holes != "fill":
         assert two >= len(st.sheets) - 4, [len(s.rings) for s in st.sheets]
     else:
         assert two == 0
@@ -233,3 +234,196 @@ def test_a_closed_thin_walled_box_keeps_its_cavity(monkeypatch):
     on, off = _cavity_inside(m, 2, c_lo, c_hi), _cavity_inside(m_off, 2, c_lo, c_hi)
     assert off > 0.95, off  # filled, as before
     assert on < 0.2, on  # measured: 0.05 (off: 1.0)
+
+
+# -- compartments (Params.holes = "compartments") -------------------------------------
+
+
+def _dotted_segment(img, a, b, step_px, rng):
+    """Dots along the segment a -> b, one every ``step_px`` px, jittered by 0.3 px."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = max(int(np.linalg.norm(b - a) / step_px), 1)
+    t = np.linspace(0.0, 1.0, n + 1)
+    p = a + t[:, None] * (b - a) + rng.uniform(-0.3, 0.3, (n + 1, 2))
+    img[tuple(np.round(p).astype(int).T)] = True
+
+
+def _shelved_section(two_faces: bool, seed: int = 0, gap: float = 3.0, step: float = 3.0):
+    """A 160 x 110 px section of a cabinet with two shelves, a dot every ``step`` px: each
+    panel two dotted faces ``gap`` px apart (a panel sampled on both sides), or one
+    (a solid whose section holds single surfaces)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((200, 150), bool)
+    x0, x1, y0, y1 = 20, 180, 20, 130
+    offs = (0.0, gap) if two_faces else (0.0,)
+    for o in offs:
+        for a, b in (
+            ((x0 + o, y0 + o), (x1 - o, y0 + o)),
+            ((x1 - o, y0 + o), (x1 - o, y1 - o)),
+            ((x1 - o, y1 - o), (x0 + o, y1 - o)),
+            ((x0 + o, y1 - o), (x0 + o, y0 + o)),
+        ):
+            _dotted_segment(img, a, b, step, rng)
+    for x in (73, 127):
+        for o in offs:
+            _dotted_segment(img, (x + o, y0 + gap), (x + o, y1 - gap), step, rng)
+    return img
+
+
+def _cells(dots):
+    from neusoga_warp.observe.nesting import compartment_cells
+
+    sol = solidify(dots)
+    solid = cut_nested_holes(dots, sol.mask, sol.radius)
+    return solid, compartment_cells(dots, solid, sol.radius)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compartments_of_a_panel_section_are_cells_a_shelf_proves(seed):
+    # the closing (radius 2) merges each panel's two faces into one band, so the
+    # nesting sees depth-1 regions and keeps the section filled
+    dots = _shelved_section(two_faces=True, seed=seed)
+    solid, found = _cells(dots)
+    assert found is not None
+    cells, proven = found
+    assert solid[100, 75] and solid[50, 75]  # filled: nesting keeps depth-1 regions
+    n = ndimage.label(cells)[1]
+    assert n == 3, n  # the three compartments, each a cell ...
+    np.testing.assert_array_equal(proven, cells)  # ... that a two-faced shelf proves
+    for x in (45, 100, 155):  # the middle of each compartment
+        assert cells[x, 75]
+    assert not (cells & ~solid).any()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_solid_section_with_single_surfaces_has_no_proven_cell(seed):
+    # the same outline and lines, one face each (a solid built of overlapping parts,
+    # as the teapot's handle and body, or a wall made of boxes): nothing is proven
+    dots = _shelved_section(two_faces=False, seed=seed)
+    _, found = _cells(dots)
+    assert found is None or not found[1].any()
+
+
+def test_carve_cells_opens_a_run_a_shelf_proves_in_two_slices():
+    from neusoga_warp.observe.nesting import carve_cells
+
+    cells = np.zeros((12, 30, 30), bool)
+    proven = np.zeros_like(cells)
+    cells[0:6, 2:10, 2:10] = True  # a run over six slices, proven in two
+    proven[[1, 3], 2:10, 2:10] = True
+    cells[2:5, 15:25, 15:25] = True  # a run proven in one slice only
+    proven[3, 15:25, 15:25] = True
+    cells[0:12, 26:29, 2:10] = True  # twelve slices, proven in two (< 25%)
+    proven[[4, 5], 26:29, 2:10] = True
+    out = carve_cells(cells, proven)
+    np.testing.assert_array_equal(out[:, 2:10, 2:10], cells[:, 2:10, 2:10])
+    assert not out[:, 15:25, 15:25].any()
+    assert not out[:, 26:29, 2:10].any()
+
+
+def _panel_cabinet(t=0.012, size=(1.0, 0.6, 0.9), shelves=(-0.15, 0.15)):
+    """A cabinet of panels ``t`` thick (overlapping boxes, as ModelNet's furniture):
+    its outer walls and two shelves, each sampled on both faces."""
+    import trimesh
+
+    X, Y, Z = (s / 2 for s in size)
+    boxes = [
+        ((-X, -Y, -Z), (-X + t, Y, Z)),
+        ((X - t, -Y, -Z), (X, Y, Z)),
+        ((-X, -Y, -Z), (X, -Y + t, Z)),
+        ((-X, Y - t, -Z), (X, Y, Z)),
+        ((-X, -Y, -Z), (X, Y, -Z + t)),
+        ((-X, -Y, Z - t), (X, Y, Z)),
+    ]
+    boxes += [((-X, -Y, z - t / 2), (X, Y, z + t / 2)) for z in shelves]
+    parts = []
+    for lo, hi in boxes:
+        lo, hi = np.array(lo), np.array(hi)
+        b = trimesh.creation.box(extents=hi - lo)
+        b.apply_translation((lo + hi) / 2)
+        parts.append(b)
+    return trimesh.util.concatenate(parts)
+
+
+@pytest.mark.slow
+def test_a_panel_cabinet_keeps_its_compartments_and_shelves():
+    # 10^4 points of a cabinet whose panels are 0.012 thick (~2.8 px at R = 256):
+    # "nested" fills it (hull: its shelves lie inside the solid, none within 1% of the
+    # diagonal of the surface); "compartments" opens the three compartments, and the
+    # shelves' faces come back (measured at 128^3: recall 0.981 within 1%, 0 nested)
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    from neusoga_warp.backends import get_backend
+    from neusoga_warp.pipeline import reconstruct
+
+    t = 0.012
+    truth = _panel_cabinet(t)
+    pts = np.asarray(trimesh.sample.sample_surface(truth, 10000, seed=0)[0])
+    centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.3], [0.0, 0.0, -0.3]])
+    gx, gy = np.meshgrid(np.linspace(-0.4, 0.4, 30), np.linspace(-0.2, 0.2, 15))
+    shelf = np.concatenate(
+        [
+            np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, z)]
+            for z in (-0.15 - t / 2, -0.15 + t / 2, 0.15 - t / 2, 0.15 + t / 2)
+        ]
+    )
+    diag = float(np.linalg.norm(truth.bounds[1] - truth.bounds[0]))
+    got = {}
+    for holes in ("nested", "compartments"):
+        res = reconstruct(pts, Params(holes=holes), grid=128)
+        assert res.mesh.is_watertight
+        f = get_backend("numpy").evaluate_points(res.model, res.model.to_normalized(centres))
+        d, _ = cKDTree(trimesh.sample.sample_surface(res.mesh, 100000, seed=1)[0]).query(shelf)
+        got[holes] = (f, float(np.mean(d < 0.01 * diag)))
+    assert np.all(got["nested"][0] > 0.5), got
+    assert np.all(got["compartments"][0] < 0.5), got
+    assert got["nested"][1] < 0.05, got
+    assert got["compartments"][1] > 0.9, got
+
+
+@pytest.mark.parametrize("shape", ["torus", "box"])
+def test_compartments_leave_solids_alone(shape):
+    # a solid's slices hold one boundary per surface: no cell is proven, the rings
+    # are those of "nested", bit for bit
+    rng = np.random.default_rng(5)
+    if shape == "torus":
+        pts, _ = torus(10000, rng)
+    else:
+        pts = _box_surface(rng, [-0.5, -0.3, -0.4], [0.5, 0.3, 0.4], 10000)
+    a, _ = observe_cloud(pts, Params(holes="nested"), workers=1)
+    b, _ = observe_cloud(pts, Params(holes="compartments"), workers=1)
+    for (*_, sa), (*_, sb) in zip(a.all_sheets(), b.all_sheets(), strict=True):
+        assert len(sa.rings) == len(sb.rings)
+        for ra, rb in zip(sa.rings, sb.rings, strict=True):
+            np.testing.assert_array_equal(ra, rb)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bridged", [True, False])
+def test_compartments_are_decided_on_whole_stacks_for_any_workers(monkeypatch, bridged):
+    # the decision reads every slice of a stack: the same rings for one worker and for
+    # two with a stack cut into runs of ~4 slices per pool task, on the bridged route
+    # (<= 20k points) and on the one-pass route, which observes again in two passes
+    # where compartments open; either way they open (the centres fall outside)
+    import trimesh
+
+    import neusoga_warp.observe.cloud as cloud
+    import neusoga_warp.observe.cross as cross
+    from neusoga_warp.backends import get_backend
+
+    if not bridged:
+        monkeypatch.setattr(cross, "CROSS_MAX_POINTS", 0)
+    monkeypatch.setattr(cloud, "CHUNK_SLICES", 4)
+    pts = np.asarray(trimesh.sample.sample_surface(_panel_cabinet(), 10000, seed=0)[0])
+    one, _ = observe_cloud(pts, Params(), workers=1)
+    two, _ = observe_cloud(pts, Params(), workers=2)
+    for (*_, sa), (*_, sb) in zip(one.all_sheets(), two.all_sheets(), strict=True):
+        assert len(sa.rings) == len(sb.rings)
+        for ra, rb in zip(sa.rings, sb.rings, strict=True):
+            np.testing.assert_array_equal(ra, rb)
+    centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.3], [0.0, 0.0, -0.3]])
+    f = get_backend("numpy").evaluate_points(
+        one, one.to_normalized(centres), consensus="intersection"
+    )
+    assert np.all(f < 0.5), f

@@ -53,8 +53,10 @@ PARAM_HELP = {
     "corner_deg": "turning angle (degrees) that keeps a fitted vertex as a sharp corner",
     "fit_spacing": "fit=points: the fit's reach and smoothing follow the point spacing "
     "around each ring sample (local; never below the image's median) or the median (global)",
-    "holes": "slices' holes: nested (a boundary inside an enclosed region bounds a hole, "
-    "even-odd) or fill (everything a boundary encloses is solid, SPEC 6.4)",
+    "holes": "slices' holes: compartments (nested, and the compartments of a cabinet built "
+    "of panels, walled by two faces and divided by shelves, are open), nested (a boundary "
+    "inside an enclosed region bounds a hole, even-odd) or fill (everything a boundary "
+    "encloses is solid, SPEC 6.4)",
     "borrow_spacings": "a slice's raster also holds the points within this many slice "
     "spacings, moved along their tangent planes onto it (an edge-on wall's dotted line "
     "fills in; 0: off, the slab's own points only)",
@@ -84,7 +86,7 @@ PARAM_CHOICES = {
     "frame": ["axes", "pca"],
     "fit": ["points", "raster"],
     "fit_spacing": ["local", "global"],
-    "holes": ["nested", "fill"],
+    "holes": ["compartments", "nested", "fill"],
 }
 
 

@@ -83,6 +83,10 @@ class ImageResult:
     ``mended``, ``mend_s``: for a slice traced by `mend_slice`, whether its
     neighbours mended it and the seconds that took; ``bridged``, ``bridge_s``
     the same for the bridging across the stacks (`run_bridged`).
+    ``cells``: for a slice solidified with ``holes="compartments"``, its cells
+    and proven cells (`nesting.compartment_cells`) as ``(np.packbits(cells),
+    np.packbits(proven))`` in ``solid``'s frame, until `carve_stack` has
+    opened them; else None.
     """
 
     sheet: Sheet | None
@@ -95,6 +99,7 @@ class ImageResult:
     mend_s: float = 0.0
     bridged: bool = False
     bridge_s: float = 0.0
+    cells: tuple | None = None
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -224,10 +229,17 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
         sheet_px=params.sheet_px,
         link_ends=task.is_slice,
     )
-    if params.holes == "nested" and task.is_slice:  # (a view is a silhouette: filled)
-        from .nesting import cut_nested_holes
+    cells = None
+    if params.holes in ("compartments", "nested") and task.is_slice:
+        # (a view is a silhouette: filled)
+        from .nesting import compartment_cells, cut_nested_holes
 
         sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius, dots_d2=sol.dots_d2)
+        if params.holes == "compartments" and not trace:
+            # opened across the stack's slices (`carve_stack`) before they are traced
+            found = compartment_cells(task.crop, sol.mask, sol.radius)
+            if found is not None:
+                cells = (np.packbits(found[0]), np.packbits(found[1]))
     t1 = time.perf_counter()
     rings = trace_rings(sol.mask, task.offset, params, task.points) if trace else None
     t2 = time.perf_counter()
@@ -242,7 +254,65 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
         box = _box(sol.mask)
         thin = thin_area(sol.mask[box] if box is not None else sol.mask)
     sheet = Sheet(rings) if trace else None
-    return ImageResult(sheet, sol.radius, t1 - t0, t2 - t1, solid, thin)
+    return ImageResult(sheet, sol.radius, t1 - t0, t2 - t1, solid, thin, cells=cells)
+
+
+def carve_stack(results: list[ImageResult], a: int, b: int, tasks, apply: bool = True) -> bool:
+    """Open the compartments of the slices ``results[a:b]`` (one whole stack, in
+    order) in place; whether any opens.  `nesting.carve_cells` decides across the
+    slices, and each slice's ``solid`` loses its open cells grown by its closing
+    radius less `nesting.CELL_SKIN_PX` (`cut_nested_holes` grows a hole by the
+    whole radius, back to the dots).  ``tasks``: the slices' `ImageTask` (their
+    dots and frames; a slice between two with cells takes their common dot-free
+    part).  ``apply=False`` only decides (the solids may be gone).  ``cells`` is
+    cleared."""
+    from .nesting import CELL_PROVEN_SLICES, CELL_SKIN_PX, carve_cells
+    from .solidify import _opening, dilate_disk
+
+    have = [j for j in range(a, b) if results[j].cells is not None]
+    found = [(j, results[j].cells) for j in have]
+    for j in have:
+        results[j].cells = None
+    # a run opens only where at least CELL_PROVEN_SLICES of its slices are proven
+    if sum(bool(p.any()) for _, (_, p) in found) < CELL_PROVEN_SLICES:
+        return False
+    R = tasks[a].params.raster
+    lo, hi = have[0], have[-1] + 1
+    cells = np.zeros((hi - lo, R, R), bool)
+    proven = np.zeros_like(cells)
+    for j, (c, p) in found:
+        frame = (tasks[j].crop.shape, tasks[j].offset)  # the solid's crop, as solidified
+        _unpack((c, *frame), R, out=cells[j - lo])
+        _unpack((p, *frame), R, out=proven[j - lo])
+    for k in range(1, hi - lo - 1):
+        # a slice between two with cells: their common part, where it is dot-free
+        # here too, is a cell of this slice (its own compartment merged or leaked)
+        j = lo + k
+        both = cells[k - 1] & cells[k + 1] & ~cells[k]
+        if not both.any() or tasks[j].crop is None:
+            continue
+        r = max(int(results[j].radius), 1)
+        (i0, j0), (h, w) = tasks[j].offset, tasks[j].crop.shape
+        part = both[i0 : i0 + h, j0 : j0 + w] & ~dilate_disk(tasks[j].crop, r)
+        part = _opening(np.pad(part, r + 1), r)[r + 1 : -(r + 1), r + 1 : -(r + 1)]
+        cells[k, i0 : i0 + h, j0 : j0 + w] |= part
+    opened = carve_cells(cells, proven)
+    if not apply:
+        return bool(opened.any())
+    some = False
+    for j in range(lo, hi):
+        if results[j].solid is None or not opened[j - lo].any():
+            continue
+        bits, (h, w), (i0, j0) = results[j].solid
+        cut = opened[j - lo, i0 : i0 + h, j0 : j0 + w]
+        if not cut.any():
+            continue
+        mask = np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
+        grow = max(int(results[j].radius) - CELL_SKIN_PX, 0)
+        mask &= ~(dilate_disk(cut, grow) if grow else cut)
+        results[j].solid = (np.packbits(mask), (h, w), (i0, j0))
+        some = True
+    return some
 
 
 def _unpack(solid, R: int, out: np.ndarray | None = None) -> np.ndarray | None:
@@ -412,7 +482,14 @@ def _pool(workers: int, tasks: list):
     return pool
 
 
-def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=(), stacks=None):
+def run_images(
+    tasks: list[ImageTask],
+    workers: int,
+    progress: Progress,
+    groups=(),
+    stacks=None,
+    two_pass: bool = False,
+):
     """The final `ImageResult` of every task, in order; a process pool when workers > 1.
 
     ``groups``: ``(start, count)`` of each slice stack in ``tasks``.  Those
@@ -427,9 +504,11 @@ def run_images(tasks: list[ImageTask], workers: int, progress: Progress, groups=
     number of workers.
 
     With ``stacks`` (each stack's slice positions and spacing) the slices are
-    bridged across the stacks between solidifying and tracing (`run_bridged`).
+    bridged across the stacks between solidifying and tracing (`run_bridged`);
+    ``two_pass`` (``Params.holes = "compartments"``) takes that route without
+    bridging: the compartments are decided on each whole stack.
     """
-    if groups and stacks is not None:
+    if groups and (stacks is not None or two_pass):
         return run_bridged(tasks, workers, progress, groups, stacks)
     n = len(tasks)
     results: list = [None] * n
@@ -493,10 +572,13 @@ _BRIDGE: tuple | None = None
 
 def _bridge_state(shared) -> tuple:
     """This process's `_BRIDGE` for ``shared`` = (token, bit-packed solids, groups,
-    stacks, near, R), unpacked once per worker and pass."""
+    stacks, near, R), unpacked once per worker and pass (``stacks`` None: nothing to
+    bridge, the solids as they are)."""
     global _BRIDGE
     token, solids, groups, stacks, near, R = shared
-    if _BRIDGE is None or _BRIDGE[0] != token:
+    if stacks is None:
+        _BRIDGE = (token, None, None, None, solids, None)
+    elif _BRIDGE is None or _BRIDGE[0] != token:
         vols = []
         for start, count in groups:
             vol = np.zeros((count, R, R), bool)
@@ -515,8 +597,8 @@ def _bridged_solid(j: int, a: int, k: int):
 
     _, vols, positions, spacings, solids, near = _BRIDGE
     packed = solids[j]
-    if packed is None:
-        return None
+    if packed is None or vols is None:
+        return packed
     params = _TASKS[j].params
     R = params.raster
     reach = float(params.cross_px)
@@ -552,15 +634,18 @@ def _bridge_task(a: int, b: int, lo: int, hi: int, stack: int, shared):
 
 
 def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
-    """`run_images` with the slices bridged across the stacks (`cross.bridge_slice`).
+    """`run_images` in two passes: the compartments opened across each whole stack
+    (`carve_stack`), and with ``stacks`` the slices bridged across the stacks
+    (`cross.bridge_slice`; None: not bridged).
 
     Two passes over one process pool: every image is solidified (the
-    views traced as well); then, with every stack's solids at hand, each slice
-    is bridged where the other two stacks agree, mended from its bridged
-    neighbours and traced, a run of neighbouring slices per task (the two
-    slices around a run are bridged by both tasks that need them: the same
-    pure function of the solids).  A result's ``bridged`` says whether the
-    slice gained pixels.  The same results for any number of workers.
+    views traced as well); then, with every stack's solids at hand, each slice's
+    compartments open (`Params.holes`), it is bridged where the other two stacks
+    agree, mended from its bridged neighbours and traced, a run of neighbouring
+    slices per task (the two slices around a run are bridged by both tasks that
+    need them: the same pure function of the solids).  A result's ``bridged``
+    says whether the slice gained pixels.  The same results for any number of
+    workers.
     """
     global _BRIDGE, _TASKS
     n = len(tasks)
@@ -590,12 +675,15 @@ def run_bridged(tasks, workers: int, progress: Progress, groups, stacks):
         for (a, b, _), res in zip(chunks, each(pool, jobs), strict=True):
             results[a:b] = res
         progress.update(sum(st is None for *_, st in chunks))
+        for start, count in groups:  # compartments, decided across each whole stack
+            carve_stack(results, start, start + count, tasks)
         # the second pass reads every slice's solid: the bit-packed crops travel with
         # each task (a few hundred KiB) and each worker unpacks them once
         R = tasks[0].params.raster
-        near = [nearest_slices(p, sp, R) for p, sp in stacks]
+        near = [nearest_slices(p, sp, R) for p, sp in stacks] if stacks is not None else None
         token = (os.getpid(), time.perf_counter_ns())
-        shared = (token, [r.solid for r in results], list(groups), list(stacks), near, R)
+        stk = list(stacks) if stacks is not None else None
+        shared = (token, [r.solid for r in results], list(groups), stk, near, R)
         second = each(pool, [(_bridge_task, (*job, shared)) for job in runs])
     finally:
         _BRIDGE = None
@@ -780,6 +868,12 @@ def observe_cloud(
     bridging = params.cross_px > 0 and len(q) <= cross.CROSS_MAX_POINTS
     stack_at = [(np.asarray(lay.positions), float(lay.spacing)) for lay in layouts]
     results = run_images(tasks, workers, progress, groups, stack_at if bridging else None)
+    if params.holes == "compartments" and not bridging:
+        # (bridged: opened in `run_bridged`.)  The one-pass route traced the slices
+        # as nested; where a stack has compartments to open, observe again in two
+        # passes, which open them across each whole stack
+        if any(carve_stack(results, s0, s0 + c, tasks, apply=False) for s0, c in groups):
+            results = run_images(tasks, workers, NullProgress(), groups, None, two_pass=True)
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:

@@ -301,3 +301,183 @@ def _window(img: np.ndarray, i0: int, j0: int, h: int, w: int) -> np.ndarray:
     if a1 > a0 and b1 > b0:
         out[a0 - i0 : a1 - i0, b0 - j0 : b1 - j0] = img[a0:a1, b0:b1]
     return out
+
+
+# -- compartments: cavities behind thin internal walls -------------------------------
+#
+# A cabinet built of panels is hollow: each panel is sampled on both faces, and a
+# slice across it holds the outer walls as pairs of dotted lines and the shelves as
+# dotted lines inside the closed section.  `solidify` fills the section and
+# `nested_holes` keeps it filled (its compartments are depth-1 regions: the shelves'
+# bands merge with the walls'), so the shelves and the inner faces of every wall
+# lie inside the solid.  `compartment_cells` finds the dot-free regions of one slice
+# that could be such compartments, and which of them a shelf proves; `carve_cells`
+# decides per stack, across the slices, and opens them.
+
+#: a cell: a dot-free region of the solid (farther than the closing radius from every
+#: dot) of at least this many px ...
+CELL_MIN_AREA_PX = 400
+#: ... that touches the outside of the solid along at most this many rim px ...
+CELL_LEAK_PX = 8
+#: ... and whose own wall holds two faces: of the dots along it (within ``r + 1.5`` px)
+#: that have no other region behind them (one of `CELL_OTHER_AREA_PX` or more within
+#: ``r + 1.5 + CELL_SEP_PX + 2`` px), those at most ``r + 4`` px inside the solid lie
+#: at least this far from its outside (an outer face lies between them and it) ...
+CELL_FACE_PX = 2.0
+#: ... for at least this share of them (the desk's compartments: 0.39-1.0, most above
+#: 0.5; a solid section's single boundary, the teapot's or the wallhole's: 0.0-0.3)
+CELL_FACE_SHARE = 0.4
+#: ... and at most this share of them lie deeper than ``r + 4`` px.  (A face-on slice,
+#: dots scattered across the section: 0.58-0.93 on the bunny's end slices; 0.5 would
+#: also drop a fifth of the desk's compartments.  A lone slice is left to `carve_cells`.)
+CELL_DEEP_SHARE = 0.8
+CELL_OTHER_AREA_PX = 50
+#: a shelf: at least this many dots deep inside the solid (``>= r + 4`` px from its
+#: outside) that lie within ``r + 1.5`` px of one cell and ``r + 1.5 + CELL_SEP_PX``
+#: of another (a line of dots at most a few px thick between two cells)
+CELL_SEP_PX = 2.0
+CELL_SEP_DOTS = 12
+#: ... and a panel's two faces: at least this share of those dots lie 1.5 px or more
+#: nearer one cell than the other (a panel 2-3 px thick: 0.2-0.75; a single surface
+#: through the solid, as where a tub's basin passes through its step: 0.0-0.15)
+CELL_SEP_TWO_SHARE = 0.2
+#: ... and each face a crisp line: about two parallel lines, those dots spread at most
+#: this much (px rms, `_two_lines_spread`; the desk's panels at 10^4 points: 0.37-0.58,
+#: median 0.47; the same desk, and the wallhole, with Gaussian noise of 0.5% of the
+#: diagonal: 0.62-0.82, whose noisy single surfaces look like panels otherwise)
+CELL_SEP_CRISP_PX = 0.6
+#: `cloud.carve_stack` opens a cell grown to ``r - CELL_SKIN_PX`` px, not back to the
+#: dots (``r``): a wall 2-3 px thick keeps a pixel more, and stays whole where the
+#: three stacks meet (the desk's panels at 10^4 points: NC 0.819 -> 0.842, F@1%
+#: 0.917 -> 0.935; 2 px: F@0.5% 0.656 -> 0.594)
+CELL_SKIN_PX = 1
+#: `carve_cells`: a run of cells across neighbouring slices opens when a shelf proves
+#: at least this many of its slices ...
+CELL_PROVEN_SLICES = 2
+#: ... and this share of them
+CELL_PROVEN_SHARE = 0.25
+
+
+def compartment_cells(crop: np.ndarray, solid: np.ndarray, radius: int):
+    """The cells of one slice: (cells, proven) bool masks in ``solid``'s frame, or None.
+
+    ``crop``: the slice's dots; ``solid``: its solid area (same shape), after
+    `cut_nested_holes`; ``radius``: the closing radius.  ``cells``: the regions
+    that may be compartments (module notes above: large, closed, walled by two
+    faces); ``proven``: those of them that a shelf separates from another
+    cell.  None where there is no cell.
+    """
+    from .solidify import _box, dilate_disk, label, sq_edt
+
+    crop = np.asarray(crop, bool)
+    solid = np.asarray(solid, bool)
+    if not crop.any() or not solid.any():
+        return None
+    r = max(int(radius), 1)
+    rows, cols = _box(solid)
+    q = r + 1
+    f0, f1 = rows.start - q, cols.start - q
+    h, w = rows.stop - rows.start + 2 * q, cols.stop - cols.start + 2 * q
+    sol = _window(solid, f0, f1, h, w)
+    dots = _window(crop, f0, f1, h, w)
+    near = dilate_disk(dots, r)
+    free, nb = label(sol & ~near)  # (OpenCV's where installed: labels are names only)
+    if nb < 2:
+        return None
+    area = np.bincount(free.ravel(), minlength=nb + 1)
+    leak = np.bincount(free[_rim(sol)], minlength=nb + 1)
+    cand = np.flatnonzero((area >= CELL_MIN_AREA_PX) & (leak <= CELL_LEAK_PX))
+    cand = cand[cand > 0]
+    if len(cand) < 2:
+        return None
+    d_out = np.sqrt(sq_edt(sol))
+    deep = dots & (d_out >= r + 4)
+    lim = r + 1.5
+    reach = lim + CELL_SEP_PX + 2
+    dreg = {g: np.sqrt(sq_edt(free != g)) for g in cand}
+    adj = {g: dots & (dreg[g] <= lim) for g in cand}
+    other_ok = area >= CELL_OTHER_AREA_PX
+    other_ok[0] = False
+    cells = []
+    for g in cand:
+        other = other_ok.copy()
+        other[g] = False
+        own = adj[g] & ~(np.sqrt(sq_edt(~other[free])) <= reach)
+        d = d_out[own]
+        if len(d):
+            wall = d[d < r + 4]
+            if len(wall) and np.mean(wall >= CELL_FACE_PX) < CELL_FACE_SHARE:
+                continue
+            if np.mean(d >= r + 4) > CELL_DEEP_SHARE:
+                continue
+        cells.append(int(g))
+    if not cells:
+        return None
+    # a shelf between two cells proves both
+    proven = set()
+    far = lim + CELL_SEP_PX
+    for i, a in enumerate(cells):
+        for b in cells[i + 1 :]:
+            sep = deep & ((adj[a] & (dreg[b] <= far)) | (adj[b] & (dreg[a] <= far)))
+            if np.count_nonzero(sep) < CELL_SEP_DOTS:
+                continue
+            # a panel: its dots lie on two faces, each nearer one of the cells ...
+            if np.mean(np.abs(dreg[a][sep] - dreg[b][sep]) >= 1.5) < CELL_SEP_TWO_SHARE:
+                continue
+            # ... each face a crisp line of dots (noise spreads a surface's dots across)
+            if _two_lines_spread(np.argwhere(sep)) <= CELL_SEP_CRISP_PX:
+                proven.update((a, b))
+    keep = np.zeros(nb + 1, bool)
+    keep[cells] = True
+    sure = np.zeros(nb + 1, bool)
+    sure[sorted(proven)] = True
+    back = (-f0, -f1, *solid.shape)
+    return _window(keep[free], *back), _window(sure[free], *back)
+
+
+def _two_lines_spread(ij: np.ndarray) -> float:
+    """The spread (px, rms) of points ``ij`` (n, 2) about two parallel lines: their
+    offsets across the main direction split in two groups (the best split of the
+    sorted offsets), the rms distance of each offset to its group's mean."""
+    p = np.asarray(ij, float)
+    p = p - p.mean(axis=0)
+    _, vec = np.linalg.eigh(p.T @ p)
+    o = np.sort(p @ vec[:, 0])
+    n = len(o)
+    if n < 2:
+        return 0.0
+    s1, s2 = np.cumsum(o), np.cumsum(o * o)
+    k = np.arange(1, n)
+    left = s2[:-1] - s1[:-1] ** 2 / k
+    right = (s2[-1] - s2[:-1]) - (s1[-1] - s1[:-1]) ** 2 / (n - k)
+    return float(np.sqrt(max(float(np.min(left + right)), 0.0) / n))
+
+
+def carve_cells(cells: np.ndarray, proven: np.ndarray) -> np.ndarray:
+    """Which cells of a stack open: bool (K, H, W), from the stack's cells and proven
+    cells (bool (K, H, W), slice k in plane k, every slice in one frame).
+
+    The cells of neighbouring slices that overlap form runs (6-connected
+    components of the (K, H, W) volume: a compartment seen by each slice it
+    crosses).  A run opens in every slice it crosses when a shelf proves its
+    cell in at least `CELL_PROVEN_SLICES` of them and `CELL_PROVEN_SHARE` of
+    them: a sparse slice that misses one shelf (its two compartments merge, or
+    one leaks) still opens its cells, and a lone slice whose dots happen to look
+    like a shelf opens nothing.
+    """
+    out = np.zeros(cells.shape, bool)
+    if not cells.any():
+        return out
+    # on the cells' bounding box: the runs, then per slice the runs it holds
+    box = tuple(slice(int(i.min()), int(i.max()) + 1) for i in np.nonzero(cells))
+    lab, n = ndimage.label(cells[box], structure=ndimage.generate_binary_structure(3, 1))
+    span = np.zeros(n + 1, np.int64)
+    got = np.zeros(n + 1, np.int64)
+    for k in range(lab.shape[0]):
+        here = lab[k]
+        span[np.unique(here[here > 0])] += 1
+        got[np.unique(here[(here > 0) & proven[box][k]])] += 1
+    ok = (got >= CELL_PROVEN_SLICES) & (got >= CELL_PROVEN_SHARE * span)
+    ok[0] = False
+    out[box] = ok[lab]
+    return out
