@@ -393,6 +393,8 @@ def test_compartments_leave_solids_alone(shape):
         pts = _box_surface(rng, [-0.5, -0.3, -0.4], [0.5, 0.3, 0.4], 10000)
     a, _ = observe_cloud(pts, Params(holes="nested"), workers=1)
     b, _ = observe_cloud(pts, Params(holes="compartments"), workers=1)
+    assert b.metadata["slices_compartments"] == {"x": 0, "y": 0, "z": 0}
+    assert "slices_compartments" not in a.metadata
     for (*_, sa), (*_, sb) in zip(a.all_sheets(), b.all_sheets(), strict=True):
         assert len(sa.rings) == len(sb.rings)
         for ra, rb in zip(sa.rings, sb.rings, strict=True):
@@ -422,6 +424,9 @@ def test_compartments_are_decided_on_whole_stacks_for_any_workers(monkeypatch, b
         assert len(sa.rings) == len(sb.rings)
         for ra, rb in zip(sa.rings, sb.rings, strict=True):
             np.testing.assert_array_equal(ra, rb)
+    opened = one.metadata["slices_compartments"]
+    assert opened == two.metadata["slices_compartments"]
+    assert sum(opened.values()) >= 20, opened  # (measured: x 53, y 28, z 0)
     centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.3], [0.0, 0.0, -0.3]])
     f = get_backend("numpy").evaluate_points(
         one, one.to_normalized(centres), consensus="intersection"

@@ -86,7 +86,8 @@ class ImageResult:
     ``cells``: for a slice solidified with ``holes="compartments"``, its cells
     and proven cells (`nesting.compartment_cells`) as ``(np.packbits(cells),
     np.packbits(proven))`` in ``solid``'s frame, until `carve_stack` has
-    opened them; else None.
+    opened them; else None.  ``opened``: whether `carve_stack` opened compartments
+    in the slice's solid.
     """
 
     sheet: Sheet | None
@@ -100,6 +101,7 @@ class ImageResult:
     bridged: bool = False
     bridge_s: float = 0.0
     cells: tuple | None = None
+    opened: bool = False
 
 
 def crop_box(mask: np.ndarray, params: Params) -> tuple[int, int, int, int] | None:
@@ -311,7 +313,7 @@ def carve_stack(results: list[ImageResult], a: int, b: int, tasks, apply: bool =
         grow = max(int(results[j].radius) - CELL_SKIN_PX, 0)
         mask &= ~(dilate_disk(cut, grow) if grow else cut)
         results[j].solid = (np.packbits(mask), (h, w), (i0, j0))
-        some = True
+        results[j].opened = some = True
     return some
 
 
@@ -888,7 +890,7 @@ def observe_cloud(
         timings.add("solidify+trace+mend (pool)", wall)
     views = [r.sheet for r in results[:3]]
     view_r = [r.radius for r in results[:3]]
-    stacks, radii, n_mended, n_bridged = [], [], [], []
+    stacks, radii, n_mended, n_bridged, n_opened = [], [], [], [], []
     k = 3
     for lay in layouts:
         K = len(lay.positions)
@@ -898,6 +900,7 @@ def observe_cloud(
         if mending:
             n_mended.append(sum(r.mended for r in part))
         n_bridged.append(sum(r.bridged for r in part))
+        n_opened.append(sum(r.opened for r in part))
         stacks.append(
             Stack(
                 axis=lay.axis,
@@ -923,6 +926,8 @@ def observe_cloud(
         meta["slices_mended"] = {AXIS_NAMES[a]: n_mended[a] for a in range(3)}
     if bridging:
         meta["slices_bridged"] = {AXIS_NAMES[a]: n_bridged[a] for a in range(3)}
+    if params.holes == "compartments":
+        meta["slices_compartments"] = {AXIS_NAMES[a]: n_opened[a] for a in range(3)}
     if lending:
         meta["points_borrowed"] = {AXIS_NAMES[a]: n_lent[a] for a in range(3)}
     if params.delta_px == 0:  # auto: from the slices just observed (fit.auto_delta_px)

@@ -313,6 +313,13 @@ def format_summary(s: dict, title: str = "model") -> str:
         ),
         ("mend_px", p.get("mend_px"), "slices_mended", "slices mended", ""),
         (
+            "holes",
+            p.get("holes") if p.get("holes") == "compartments" else None,
+            "slices_compartments",
+            "slices with compartments opened",
+            "",
+        ),
+        (
             "cross_px",
             p.get("cross_px"),
             "slices_bridged",
