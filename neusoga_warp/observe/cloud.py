@@ -236,10 +236,11 @@ def observe_image(task: ImageTask, trace: bool = True) -> ImageResult:
         # (a view is a silhouette: filled)
         from .nesting import compartment_cells, cut_nested_holes
 
-        sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius, dots_d2=sol.dots_d2)
+        seen: dict = {}
+        sol.mask = cut_nested_holes(task.crop, sol.mask, sol.radius, dots_d2=sol.dots_d2, seen=seen)
         if params.holes == "compartments" and not trace:
             # opened across the stack's slices (`carve_stack`) before they are traced
-            found = compartment_cells(task.crop, sol.mask, sol.radius)
+            found = compartment_cells(task.crop, sol.mask, sol.radius, seen=seen)
             if found is not None:
                 cells = (np.packbits(found[0]), np.packbits(found[1]))
     t1 = time.perf_counter()
@@ -269,7 +270,7 @@ def carve_stack(results: list[ImageResult], a: int, b: int, tasks, apply: bool =
     part).  ``apply=False`` only decides (the solids may be gone).  ``cells`` is
     cleared."""
     from .nesting import CELL_PROVEN_SLICES, CELL_SKIN_PX, carve_cells
-    from .solidify import _opening, dilate_disk
+    from .solidify import dilate_disk, open_crop
 
     have = [j for j in range(a, b) if results[j].cells is not None]
     found = [(j, results[j].cells) for j in have]
@@ -296,7 +297,7 @@ def carve_stack(results: list[ImageResult], a: int, b: int, tasks, apply: bool =
         r = max(int(results[j].radius), 1)
         (i0, j0), (h, w) = tasks[j].offset, tasks[j].crop.shape
         part = both[i0 : i0 + h, j0 : j0 + w] & ~dilate_disk(tasks[j].crop, r)
-        part = _opening(np.pad(part, r + 1), r)[r + 1 : -(r + 1), r + 1 : -(r + 1)]
+        part = open_crop(part, r)
         cells[k, i0 : i0 + h, j0 : j0 + w] |= part
     opened = carve_cells(cells, proven)
     if not apply:

@@ -72,6 +72,7 @@ def nested_holes(
     *,
     with_grow: bool = False,
     dist2: np.ndarray | None = None,
+    seen: dict | None = None,
 ):
     """The parts of ``solid`` that lie inside a second boundary: even nesting depth >= 2.
 
@@ -86,7 +87,9 @@ def nested_holes(
     radius could find more: a band away from the outside spans at least
     ``4 radius + 8`` px (a ring whose gap the closing left open).
     ``dist2``: the squared distance of every pixel to the nearest dot, if at
-    hand (`solidify.sq_edt` of ``~dots``).
+    hand (`solidify.sq_edt` of ``~dots``).  ``seen``: a dict that receives the
+    regions (``free``, ``nb``) and the solid's rim (``rim``), for
+    `compartment_cells`.
     """
     from .solidify import dilate_disk
 
@@ -97,6 +100,8 @@ def nested_holes(
     out = np.zeros(solid.shape, dtype=bool)
     free, nb = ndimage.label(solid & ~near, structure=_CROSS)
     rim = _rim(solid)
+    if seen is not None:
+        seen.update(free=free, nb=nb, rim=rim)
     if nf < 2 or nb < 2:
         # no band inside a region inside the solid: every region enclosed has depth 1,
         # a hole only inside a thin wall (`_inside_a_wall`)
@@ -244,6 +249,7 @@ def cut_nested_holes(
     min_area_px: int = 9,
     *,
     dots_d2: tuple | None = None,
+    seen: dict | None = None,
 ) -> np.ndarray:
     """``solid`` (the closing of the dots ``crop`` at ``radius``) with its nested holes open.
 
@@ -257,6 +263,9 @@ def cut_nested_holes(
     any larger frame.  ``dots_d2``: ``(d2, (i0, j0))``, the squared distance
     of every pixel of a frame whose first pixel is ``(i0, j0)`` of ``crop`` to
     the nearest dot (`SolidifyResult.dots_d2`), used where it covers the frame.
+    ``seen``: a dict that receives, where ``solid`` comes back unchanged, the
+    regions and rim read at ``radius`` and their frame (``frame``), so that
+    `compartment_cells` does not label them again.
     """
     from .solidify import _box, dilate_disk
 
@@ -284,8 +293,15 @@ def cut_nested_holes(
             if a >= 0 and b >= 0 and a + h <= d2.shape[0] and b + w <= d2.shape[1]:
                 dist2 = d2[a : a + h, b : b + w]
         dots = _window(crop, f0, f1, h, w) if dist2 is None else None
-        holes, grow = nested_holes(dots, sol, r, min_area_px, with_grow=True, dist2=dist2)
+        first = seen if r == r0 else None
+        holes, grow = nested_holes(
+            dots, sol, r, min_area_px, with_grow=True, dist2=dist2, seen=first
+        )
+        if first is not None:
+            first["frame"] = (f0, f1, h, w, r)
         if holes.any():
+            if seen is not None:
+                seen.clear()  # (read on the solid before its holes opened)
             cut = _window(dilate_disk(holes, r), -f0, -f1, *solid.shape)
             return solid & ~cut
         if not grow:  # no ring inside the solid that a wider radius could close
@@ -358,14 +374,15 @@ CELL_PROVEN_SLICES = 2
 CELL_PROVEN_SHARE = 0.25
 
 
-def compartment_cells(crop: np.ndarray, solid: np.ndarray, radius: int):
+def compartment_cells(crop: np.ndarray, solid: np.ndarray, radius: int, seen: dict | None = None):
     """The cells of one slice: (cells, proven) bool masks in ``solid``'s frame, or None.
 
     ``crop``: the slice's dots; ``solid``: its solid area (same shape), after
     `cut_nested_holes`; ``radius``: the closing radius.  ``cells``: the regions
     that may be compartments (module notes above: large, closed, walled by two
     faces); ``proven``: those of them that a shelf separates from another
-    cell.  None where there is no cell.
+    cell.  None where there is no cell.  ``seen``: what `cut_nested_holes` read on
+    the same frame (its ``seen``), else the regions are labelled here.
     """
     from .solidify import _box, dilate_disk, label, sq_edt
 
@@ -380,12 +397,16 @@ def compartment_cells(crop: np.ndarray, solid: np.ndarray, radius: int):
     h, w = rows.stop - rows.start + 2 * q, cols.stop - cols.start + 2 * q
     sol = _window(solid, f0, f1, h, w)
     dots = _window(crop, f0, f1, h, w)
-    near = dilate_disk(dots, r)
-    free, nb = label(sol & ~near)  # (OpenCV's where installed: labels are names only)
+    if seen and seen.get("frame") == (f0, f1, h, w, r):
+        free, nb, rim = seen["free"], seen["nb"], seen["rim"]
+    else:
+        # (OpenCV's labels where installed: they are names only)
+        free, nb = label(sol & ~dilate_disk(dots, r))
+        rim = _rim(sol)
     if nb < 2:
         return None
     area = np.bincount(free.ravel(), minlength=nb + 1)
-    leak = np.bincount(free[_rim(sol)], minlength=nb + 1)
+    leak = np.bincount(free[rim], minlength=nb + 1)
     cand = np.flatnonzero((area >= CELL_MIN_AREA_PX) & (leak <= CELL_LEAK_PX))
     cand = cand[cand > 0]
     if len(cand) < 2:

@@ -852,6 +852,11 @@ def _opening(big: np.ndarray, w: int) -> np.ndarray:
     return dilate_disk(core, w)
 
 
+def open_crop(mask: np.ndarray, w: int) -> np.ndarray:
+    """`_opening` of a crop, padded here by ``w + 1`` and cropped back."""
+    return _opening(np.pad(mask, w + 1), w)[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+
+
 def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> np.ndarray | None:
     """``cur`` with what both neighbouring slices filled and it did not; None if unchanged.
 
@@ -885,7 +890,7 @@ def mend_between(prev: np.ndarray, cur: np.ndarray, nxt: np.ndarray, w: int) -> 
     # the opening on the bounding box of the candidates only (slivers are common)
     sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     cand = add[sl]
-    opened = _opening(np.pad(cand, w + 1), w)[w + 1 : -(w + 1), w + 1 : -(w + 1)]
+    opened = open_crop(cand, w)
     rest = cand & ~opened
     if rest.any():
         opened |= _far_parts(rest, cur, sl, 2 * w)
