@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -11,6 +13,7 @@ from neusoga_warp.model import Model, Params
 from neusoga_warp.observe.cloud import observe_cloud
 from neusoga_warp.observe.nesting import cut_nested_holes, nested_holes
 from neusoga_warp.observe.solidify import solidify
+from neusoga_warp.progress import Progress
 
 
 def dotted_circle(img, c, r, step_px=1.6, rng=None, gap_deg=0.0):
@@ -418,12 +421,20 @@ def test_compartments_are_decided_on_whole_stacks_for_any_workers(monkeypatch, b
         monkeypatch.setattr(cross, "CROSS_MAX_POINTS", 0)
     monkeypatch.setattr(cloud, "CHUNK_SLICES", 4)
     pts = np.asarray(trimesh.sample.sample_surface(_panel_cabinet(), 10000, seed=0)[0])
-    one, _ = observe_cloud(pts, Params(), workers=1)
+    bar = io.StringIO()
+    prog = Progress(1, "observe", enabled=True, stream=bar)
+    one, _ = observe_cloud(pts, Params(), workers=1, progress=prog)
     two, _ = observe_cloud(pts, Params(), workers=2)
     for (*_, sa), (*_, sb) in zip(one.all_sheets(), two.all_sheets(), strict=True):
         assert len(sa.rings) == len(sb.rings)
         for ra, rb in zip(sa.rings, sb.rings, strict=True):
             np.testing.assert_array_equal(ra, rb)
+    # the bar counts every image once per observation, and ends full
+    images = 3 + sum(len(st.sheets) for st in one.stacks)
+    assert prog.total == (images if bridged else 2 * images)
+    assert prog.done == prog.total
+    assert "100.0%" in bar.getvalue()
+    assert ("(compartments)" in bar.getvalue()) is (not bridged)
     opened = one.metadata["slices_compartments"]
     assert opened == two.metadata["slices_compartments"]
     assert sum(opened.values()) >= 20, opened  # (measured: x 53, y 28, z 0)

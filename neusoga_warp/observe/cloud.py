@@ -876,7 +876,10 @@ def observe_cloud(
         # as nested; where a stack has compartments to open, observe again in two
         # passes, which open them across each whole stack
         if any(carve_stack(results, s0, s0 + c, tasks, apply=False) for s0, c in groups):
-            results = run_images(tasks, workers, NullProgress(), groups, None, two_pass=True)
+            # the bar goes on over the second observation (half done at its start)
+            progress.total += len(tasks)
+            progress.desc = f"{progress.desc} (compartments)".strip()
+            results = run_images(tasks, workers, progress, groups, None, two_pass=True)
     wall = time.perf_counter() - t0
     progress.close()
     if timings is not None:
