@@ -133,25 +133,49 @@ def test_sphere_model_is_compact_and_smaller_than_its_cloud(tmp_path):
             np.testing.assert_array_equal(k, np.round(k))  # every vertex on the grid
 
 
-def _panel():
-    """A panel seen edge-on: one line of points, thickened to 3 px by observation
-    (its points, solid mask and dense traced rings)."""
+def _panel(slope=0.0):
+    """A panel across a slice: one line of points, thickened to 3 px by observation
+    (its points, solid mask and dense traced rings); with ``slope`` it moves that many
+    px per px of w across the slab (+-3 px), else it is seen edge-on (w = 0)."""
     rng = np.random.default_rng(10)
     t = rng.uniform(-0.4, 0.4, 300)
-    uv = np.stack([t, np.full_like(t, 0.1)], axis=1)
+    w = rng.uniform(-3.0, 3.0, 300) * P if slope else np.zeros(300)
+    uv = np.stack([t, 0.1 + slope * w], axis=1)
     sol = solidify(rasterize(uv, R), radius_cap=6, chord_factor=2.0, sheet_px=1)
-    return uv, sol, mask_to_rings(sol.mask, simplify_px=0.0, raster=R)
+    return uv, sol, mask_to_rings(sol.mask, simplify_px=0.0, raster=R), w
 
 
-def test_thin_panel_keeps_its_width():
-    # the fit must not pull both sides of a 3 px panel onto its line of points
-    # (the panel would vanish)
-    uv, sol, dense = _panel()
-    kept = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
+def test_thin_panel_keeps_its_width(monkeypatch):
+    # the fit must not pull both sides of a 3 px panel onto its line of points at the
+    # slice (the panel would vanish): it keeps a half-thickness of 1.5 px (MIN_HALF_PX),
+    # 1.25 px where the panel does not move across the slices (MIN_HALF_FLAT_PX)
+    import neusoga_warp.observe.fit as fit
+
+    uv, sol, dense, w = _panel()
+    kept = fit_rings(dense, uv, pixel=P, w=w, solid=sol.mask)
     width = np.ptp(kept[0][:, 1]) / P
-    np.testing.assert_allclose(width, 3.0, atol=0.25)  # the 3 px of sheet_px = 1
-    free = fit_rings(dense, uv, pixel=P, w=np.zeros(len(uv)))  # without the solid
+    assert 2.45 < width < 2.85, width  # 2.5 px, and the rounding of the band's ends
+    free = fit_rings(dense, uv, pixel=P, w=w)  # without the solid
     assert not free or np.ptp(free[0][:, 1]) / P < 1.0  # what the guard prevents
+    monkeypatch.setattr(fit, "MIN_HALF_FLAT_PX", fit.MIN_HALF_PX)
+    wide = fit_rings(dense, uv, pixel=P, w=w, solid=sol.mask)
+    np.testing.assert_allclose(np.ptp(wide[0][:, 1]) / P, 3.0, atol=0.25)  # sheet_px = 1
+
+
+def test_a_panel_that_moves_across_the_slices_keeps_the_wider_floor(monkeypatch):
+    # its boundary's line in w is steeper than FLAT_SLOPE: the 1.5 px floor, as before
+    import neusoga_warp.observe.fit as fit
+
+    uv, sol, dense, w = _panel(slope=0.5)
+    kept = fit_rings(dense, uv, pixel=P, w=w, solid=sol.mask)
+    monkeypatch.setattr(fit, "MIN_HALF_FLAT_PX", fit.MIN_HALF_PX)
+    same = fit_rings(dense, uv, pixel=P, w=w, solid=sol.mask)
+    assert len(kept) == len(same) == 1
+    # the same ring, but at the band's two rounded ends (where the boundary turns
+    # across w and its slope is small): within 0.05 px
+    np.testing.assert_allclose(kept[0], same[0], rtol=0, atol=0.05 * P)
+    mid = np.abs(kept[0][:, 0]) < 0.3
+    np.testing.assert_array_equal(kept[0][mid], same[0][mid])
 
 
 def test_v1_file_migrates(tmp_path):
@@ -386,9 +410,9 @@ def test_thick_tolerance_leaves_small_rings_and_thin_panels_fine():
     small = [_disc_fit(0.047, 400, t, 5) for t in (0.0, 4.0)]
     np.testing.assert_array_equal(small[0][0], small[1][0])
     # a panel seen edge-on, thickened to 3 px: its tolerance is at most half its
-    # 1.5 px half-thickness, so the panel keeps its width and its fine polygon's shape
-    uv, sol, dense = _panel()
-    kw = dict(pixel=P, w=np.zeros(len(uv)), solid=sol.mask)
+    # half-thickness, so the panel keeps its width and its fine polygon's shape
+    uv, sol, dense, w = _panel()
+    kw = dict(pixel=P, w=w, solid=sol.mask)
     fine = fit_rings(dense, uv, **kw)
     coarse = fit_rings(dense, uv, thick_tol_px=4.0, **kw)
     from scipy.spatial import cKDTree
@@ -396,7 +420,8 @@ def test_thick_tolerance_leaves_small_rings_and_thin_panels_fine():
     a, b = _on_polygon(fine[0]), _on_polygon(coarse[0])
     hausdorff = max(cKDTree(a).query(b)[0].max(), cKDTree(b).query(a)[0].max()) / P
     assert hausdorff < 0.8, hausdorff  # within the 0.75 px cap (and the fine 0.5 px)
-    np.testing.assert_allclose(np.ptp(coarse[0][:, 1]) / P, 3.0, atol=0.25)
+    # (seen edge-on: 2.5 px, `test_thin_panel_keeps_its_width`)
+    assert 2.45 < np.ptp(coarse[0][:, 1]) / P < 2.85
 
 
 @pytest.mark.parametrize("bad", [-0.5, 17.0, float("nan")])

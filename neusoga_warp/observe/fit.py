@@ -77,6 +77,12 @@ THICK_FRAC = 0.5  # ... and of the local half-thickness of the solid along the c
 THICK_STEPS_PX = 8  # the half-thickness is probed 1 .. this many pixels inward
 THICK_QUANTILE = 10.0  # a chain's half-thickness: this percentile over its samples
 MIN_HALF_PX = 1.5  # the fit keeps at least this half-thickness of a thin part, px
+#: ... and this much where the boundary's fitted line in w moves less than FLAT_SLOPE px
+#: per px of w: a part the stack sees edge-on (the same section in the neighbouring
+#: slices), whose 3 px band set each face 1.5 px off a wall sampled on one surface,
+#: about F@0.5% of a furniture model's diagonal (README, issue 14 round 21)
+MIN_HALF_FLAT_PX = 1.25
+FLAT_SLOPE = 0.15
 THICK_PROBE_PX = 4.0  # how deep along the inward normal the half-thickness is probed, px
 NEIGHBOURS = 12  # points per sample considered (k-d tree query)
 #: a fitted ring sample with no point within this many pixels has no support; runs
@@ -231,7 +237,8 @@ def fit_ring(
     ``depth``: callable (k, 2) pixel positions -> distance (px) to the
     outside of the solid, or None; with it, the ring never moves inward by
     more than the solid's local half-thickness minus ``MIN_HALF_PX`` (a thin
-    part keeps its width: `fit_rings`).
+    part keeps its width: `fit_rings`; `MIN_HALF_FLAT_PX` in a slice where the
+    part does not move across the slices).
 
     ``tree``: k-d tree of ``pts`` (pixel units) or None (no points: smoothing only);
     ``w``: the points' slab coordinate relative to the slice (pixels), or None.
@@ -298,7 +305,10 @@ def fit_ring(
             raw = off
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             off = off.copy()
-            off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - MIN_HALF_PX, 0.0))
+            floor = MIN_HALF_PX
+            if b is not None and MIN_HALF_FLAT_PX != MIN_HALF_PX:  # a slice: edge-on parts
+                floor = np.where(np.abs(b[inward]) < FLAT_SLOPE, MIN_HALF_FLAT_PX, MIN_HALF_PX)
+            off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - floor, 0.0))
             if gamma > 0.5 and b is not None and FOOTPRINT_MOVE_PX > 0:
                 near = np.zeros(m)
                 near[inward] = half  # the depth over the first THICK_PROBE_PX, probed
@@ -749,7 +759,8 @@ def fit_rings(
         The solid mask the rings were traced from (a crop of the R x R raster
         whose first pixel is ``solid_offset``): thin parts keep their width
         (the ring moves inward by at most the local half-thickness minus
-        ``MIN_HALF_PX``), so a panel that observation thickened to 3 px is not
+        ``MIN_HALF_PX``, or `MIN_HALF_FLAT_PX` where a slab sees the part
+        edge-on), so a panel that observation thickened to 3 px is not
         pulled back onto its single line of points.
     local : bool
         The reach, the tangential weight and the offset smoothing follow the
