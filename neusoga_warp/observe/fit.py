@@ -305,8 +305,8 @@ def fit_ring(
             raw = off
             # (a pixel centre at EDT d lies d - 0.5 px inside the traced boundary)
             off = off.copy()
-            floor = MIN_HALF_PX
-            if b is not None and MIN_HALF_FLAT_PX != MIN_HALF_PX:  # a slice: edge-on parts
+            floor = MIN_HALF_PX  # (a slice, with its slopes b: lower where edge-on)
+            if b is not None:
                 floor = np.where(np.abs(b[inward]) < FLAT_SLOPE, MIN_HALF_FLAT_PX, MIN_HALF_PX)
             off[inward] = np.maximum(off[inward], -np.maximum(half - 0.5 - floor, 0.0))
             if gamma > 0.5 and b is not None and FOOTPRINT_MOVE_PX > 0:
